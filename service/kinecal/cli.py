@@ -1,4 +1,4 @@
-"""Command line: ``kinecal robots | robot show|urdf | dh2urdf | plan | simulate | calibrate | serve | worker | demo``.
+"""Command line: ``kinecal robots | robot | dh2urdf | plan | simulate | calibrate | serve | demo``.
 
 Each subcommand is a small function that parses its arguments, calls the core (or the service)
 and prints. Errors of the :class:`~kinecal.calib.errors.CalibError` family are printed as one

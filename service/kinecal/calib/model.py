@@ -57,7 +57,7 @@ class ChainJoint:
     @property
     def T_origin(self) -> Array:
         """The URDF ``<origin>`` of this joint (pose in its parent link), 4×4."""
-        return np.linalg.solve(self.T_fold, self.T_parent_joint)
+        return np.asarray(np.linalg.solve(self.T_fold, self.T_parent_joint), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -347,7 +347,7 @@ class RobotModel:
             P = np.asarray(P, dtype=float)
             if P.shape != (4, 4) or not np.all(np.isfinite(P)):
                 raise InvalidInput(f"placement of {j.name!r} must be a finite 4×4 matrix")
-            origins[j.name] = np.linalg.solve(np.asarray(j.T_fold), P)
+            origins[j.name] = np.asarray(np.linalg.solve(j.T_fold, P), dtype=float)
         new_tool = np.asarray(self.T_last_tool if T_last_tool is None else T_last_tool, float)
         if not np.allclose(new_tool, self.T_last_tool, rtol=0.0, atol=1e-15):
             if not self._tool_fixed:

@@ -13,9 +13,9 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-import defusedxml.ElementTree as DET
 import numpy as np
 from defusedxml import DefusedXmlException
+from defusedxml.ElementTree import fromstring as safe_fromstring
 from numpy.typing import NDArray
 
 from .dh import pose_from_xyz_rpy
@@ -96,7 +96,7 @@ def parse_urdf(xml: str) -> UrdfTree:
             f"URDF is {size} bytes; the limit is {MAX_URDF_BYTES} bytes", loc=["urdf"]
         )
     try:
-        root = DET.fromstring(xml, forbid_dtd=True, forbid_entities=True, forbid_external=True)
+        root = safe_fromstring(xml, forbid_dtd=True, forbid_entities=True, forbid_external=True)
     except DefusedXmlException as exc:
         raise HostileInput(
             f"URDF refused: it declares a DTD or entities ({type(exc).__name__});"
