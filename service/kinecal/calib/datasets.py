@@ -1,0 +1,278 @@
+"""Public real-robot datasets, read at run time from a shared folder (never bundled).
+
+:func:`load_wu2015` reads the ABB IRB 120 laser-tracker measurements published with
+L. Wu, X. Yang, K. Chen, H. Ren, "A minimal POE-based model for robotic kinematic calibration
+with only position measurements", IEEE T-ASE 12(2):758-763, 2015 (folder
+``abb-irb120-wu2015-poe``; its ``SOURCE.md`` describes the files). The data carry no licence, so
+kinecal reads them from ``<repo>/../shared/data`` (or ``$KINECAL_SHARED_DATA``) and never copies
+them; the constants that live only in the authors' ``Experiment.m`` (points at the zero
+configuration, the measured base frame) are parsed from that ``SOURCE.md``, not written here.
+
+What the dataset holds, as kinecal sees it (all converted to SI at load):
+
+* ``calibration``: 36 poses, 3 markers ``P1, P2, P3`` (three points on the end effector, measured
+  in the instrument frame, so ``frame="tracker"``: the registration ``T_tracker_base`` and the
+  marker offsets are identified with the geometry);
+* ``test``: 40 poses with one point each, measured with two *other* markers: ``T1`` for the 10
+  poses of ``TestPosition`` and ``T2`` for the 30 of ``TestPosition2`` (two markers, NaN where a
+  marker was not used; their zero-configuration points ``TestPoint_Meas`` and
+  ``TestPoint_Meas2`` differ by 1.3 mm);
+* ``zero_points``: every marker's measured position at q = 0 (tracker frame), from which the
+  offset of a test marker in the tool frame follows from the identified registration and model:
+  ``p_tool = T_base_tool(0)⁻¹ · T_tracker_base⁻¹ · p_zero`` (:func:`marker_offset_from_zero`);
+* ``T_tracker_base_measured``: the base frame the authors measured separately (a circle fitted to
+  a point while J1 turns, the base z direction and an x direction), used only as the
+  "uncalibrated" reference and as a plausibility check of the identified registration.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InvalidInput
+from .measurements import MeasurementSet
+
+#: Environment variable naming the shared data folder (holding ``abb-irb120-wu2015-poe/``).
+SHARED_DATA_ENV = "KINECAL_SHARED_DATA"
+WU2015_FOLDER = "abb-irb120-wu2015-poe"
+#: The IRB 120 joint names of the bundled ``abb-irb120`` (issue 2).
+WU2015_JOINTS: tuple[str, ...] = tuple(f"joint_{i}" for i in range(1, 7))
+
+_MM = 1e-3
+_DEG = np.pi / 180.0
+
+
+def shared_data_root() -> Path:
+    """``$KINECAL_SHARED_DATA`` if set, else ``<repo>/../shared/data`` (the repo holds
+    ``service/kinecal``)."""
+    env = os.environ.get(SHARED_DATA_ENV)
+    if env:
+        return Path(env)
+    repo = Path(__file__).resolve().parents[3]
+    return repo.parent / "shared" / "data"
+
+
+def wu2015_path(root: Path | str | None = None) -> Path:
+    """Folder of the Wu 2015 dataset (it may not exist; see :func:`wu2015_available`)."""
+    return Path(root) / WU2015_FOLDER if root is not None else shared_data_root() / WU2015_FOLDER
+
+
+def wu2015_available(root: Path | str | None = None) -> tuple[bool, str]:
+    """(True, "") when the dataset can be read, else (False, the reason, naming the path)."""
+    folder = wu2015_path(root)
+    need = [folder / "SOURCE.md"] + [folder / "csv" / f"{n}.csv" for n in _FILES]
+    missing = [str(p) for p in need if not p.is_file()]
+    if missing:
+        return False, (
+            f"Wu 2015 dataset not found: {missing[0]} is missing (set {SHARED_DATA_ENV} to the "
+            "folder holding abb-irb120-wu2015-poe/)"
+        )
+    return True, ""
+
+
+_FILES = (
+    "CaliJointAngles",
+    "CaliPosition",
+    "TestJointAngles",
+    "TestPosition",
+    "TestJointAngles2",
+    "TestPosition2",
+    "BaseCirclePoints",
+)
+_SHAPES = {
+    "CaliJointAngles": (36, 6),
+    "CaliPosition": (108, 3),
+    "TestJointAngles": (10, 6),
+    "TestPosition": (10, 3),
+    "TestJointAngles2": (30, 6),
+    "TestPosition2": (30, 3),
+    "BaseCirclePoints": (6, 3),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Wu2015:
+    """The Wu 2015 ABB IRB 120 data, SI (m, rad), see the module docstring.
+
+    Attributes:
+        calibration: 36 poses × markers ``P1, P2, P3``, tracker frame.
+        test: 40 poses × markers ``T1`` (poses ``t1-01..t1-10``) and ``T2`` (``t2-01..t2-30``),
+            one seen per pose, tracker frame.
+        zero_points: marker name → (3,) position at q = 0 in the tracker frame, m
+            (``P1..P3`` = ``CaliPoint_Meas``, ``T1`` = ``TestPoint_Meas``,
+            ``T2`` = ``TestPoint_Meas2``).
+        T_tracker_base_measured: (4, 4) the base frame measured by the authors.
+        base_circle_points: (6, 3) the J1-rotation points, m.
+        path: the folder read.
+    """
+
+    calibration: MeasurementSet
+    test: MeasurementSet
+    zero_points: dict[str, NDArray[np.float64]]
+    T_tracker_base_measured: NDArray[np.float64]
+    base_circle_points: NDArray[np.float64]
+    path: Path
+
+    def zero_pose(self, markers: tuple[str, ...] = ("P1", "P2", "P3")) -> MeasurementSet:
+        """The zero configuration as one extra pose of ``markers`` (tracker frame)."""
+        pts = np.stack([self.zero_points[m] for m in markers])[None]
+        return MeasurementSet.create(
+            self.calibration.joint_names,
+            np.zeros((1, 6)),
+            pts,
+            frame="tracker",
+            markers=markers,
+            pose_ids=["zero"],
+        )
+
+
+def _read_csv(folder: Path, name: str) -> NDArray[np.float64]:
+    path = folder / "csv" / f"{name}.csv"
+    try:
+        a = np.loadtxt(path, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise InvalidInput(f"cannot read {path}: {exc}", loc=[str(path)]) from None
+    if a.shape != _SHAPES[name]:
+        raise InvalidInput(
+            f"{path}: expected shape {_SHAPES[name]}, got {a.shape}", loc=[str(path)]
+        )
+    if not np.isfinite(a).all():
+        raise InvalidInput(f"{path}: non-finite values", loc=[str(path)])
+    return a
+
+
+_VEC = r"\[\s*(-?[\d.]+)\s*,\s*(-?[\d.]+)\s*,\s*(-?[\d.]+)\s*\]"
+
+
+def _source_constants(text: str) -> dict[str, Any]:
+    """The Experiment.m constants listed in SOURCE.md (mm / unit vectors)."""
+
+    def one(name: str) -> NDArray[np.float64]:
+        m = re.search(rf"`{re.escape(name)}`\s*=\s*{_VEC}", text)
+        if m is None:
+            raise InvalidInput(f"SOURCE.md: constant {name} not found", loc=["SOURCE.md", name])
+        return np.array([float(g) for g in m.groups()])
+
+    block = re.search(r"`CaliPoint_Meas`[^\n]*\n((?:\s*-\s*" + _VEC + r"\s*\n){3})", text)
+    if block is None:
+        raise InvalidInput(
+            "SOURCE.md: CaliPoint_Meas (3 points) not found", loc=["SOURCE.md", "CaliPoint_Meas"]
+        )
+    cali = np.array([[float(g) for g in m.groups()] for m in re.finditer(_VEC, block.group(1))])
+    return {
+        "CaliPoint_Meas": cali,
+        "TestPoint_Meas": one("TestPoint_Meas"),
+        "TestPoint_Meas2": one("TestPoint_Meas2"),
+        "BaseDirZ_Meas": one("BaseDirZ_Meas"),
+        "BasePZ_Meas": one("BasePZ_Meas"),
+        "BaseDirX_Meas": one("BaseDirX_Meas"),
+    }
+
+
+def fit_circle_center(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Centre (3,) of the circle through ``points`` (N≥3, 3): plane by SVD, then the algebraic
+    (Kåsa) circle fit in that plane."""
+    p = np.asarray(points, dtype=float)
+    c = p.mean(axis=0)
+    _, _, vt = np.linalg.svd(p - c)
+    e1, e2 = vt[0], vt[1]
+    uv = np.stack([(p - c) @ e1, (p - c) @ e2], axis=1)
+    A = np.column_stack([2 * uv, np.ones(len(uv))])
+    b = (uv**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    return np.asarray(c + sol[0] * e1 + sol[1] * e2)
+
+
+def measured_base_frame(
+    circle_points_m: NDArray[np.float64],
+    dir_z: NDArray[np.float64],
+    point_z_m: NDArray[np.float64],
+    dir_x: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``T_tracker_base`` as the authors construct it: z = measured J1 direction, origin = the
+    J1 circle centre moved along z to the height of the measured base point, x from the measured
+    x direction (orthogonalised)."""
+    z = dir_z / np.linalg.norm(dir_z)
+    y = np.cross(z, dir_x)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    centre = fit_circle_center(circle_points_m)
+    origin = centre + z * float((point_z_m - centre) @ z)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = origin
+    return T
+
+
+def load_wu2015(root: Path | str | None = None) -> Wu2015:
+    """Read the dataset (see the module docstring). ``root``: the shared data folder."""
+    ok, reason = wu2015_available(root)
+    if not ok:
+        raise InvalidInput(reason, loc=["dataset", WU2015_FOLDER])
+    folder = wu2015_path(root)
+    a = {name: _read_csv(folder, name) for name in _FILES}
+    const = _source_constants((folder / "SOURCE.md").read_text(encoding="utf-8"))
+
+    cali_pts = a["CaliPosition"].reshape(36, 3, 3) * _MM  # pt1_cfg1, pt2_cfg1, pt3_cfg1, ...
+    calibration = MeasurementSet.create(
+        WU2015_JOINTS,
+        a["CaliJointAngles"] * _DEG,
+        cali_pts,
+        frame="tracker",
+        markers=("P1", "P2", "P3"),
+        pose_ids=[f"c{i + 1:02d}" for i in range(36)],
+    )
+    q_test = np.vstack([a["TestJointAngles"], a["TestJointAngles2"]]) * _DEG
+    test_pts = np.full((40, 2, 3), np.nan)
+    test_pts[:10, 0] = a["TestPosition"] * _MM
+    test_pts[10:, 1] = a["TestPosition2"] * _MM
+    test = MeasurementSet.create(
+        WU2015_JOINTS,
+        q_test,
+        test_pts,
+        frame="tracker",
+        markers=("T1", "T2"),
+        pose_ids=[f"t1-{i + 1:02d}" for i in range(10)] + [f"t2-{i + 1:02d}" for i in range(30)],
+    )
+    zero = {
+        "P1": const["CaliPoint_Meas"][0] * _MM,
+        "P2": const["CaliPoint_Meas"][1] * _MM,
+        "P3": const["CaliPoint_Meas"][2] * _MM,
+        "T1": const["TestPoint_Meas"] * _MM,
+        "T2": const["TestPoint_Meas2"] * _MM,
+    }
+    for v in zero.values():
+        v.flags.writeable = False
+    circle = a["BaseCirclePoints"] * _MM
+    T_meas = measured_base_frame(
+        circle, const["BaseDirZ_Meas"], const["BasePZ_Meas"] * _MM, const["BaseDirX_Meas"]
+    )
+    T_meas.flags.writeable = False
+    circle.flags.writeable = False
+    return Wu2015(
+        calibration=calibration,
+        test=test,
+        zero_points=zero,
+        T_tracker_base_measured=T_meas,
+        base_circle_points=circle,
+        path=folder,
+    )
+
+
+def marker_offset_from_zero(
+    T_tracker_base: NDArray[np.float64],
+    T_base_tool_zero: NDArray[np.float64],
+    p_zero_tracker: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Offset (3,) m in the tool frame of a marker measured at q = 0 at ``p_zero_tracker``:
+    ``T_base_tool(0)⁻¹ · T_tracker_base⁻¹ · p``."""
+    T = T_tracker_base @ T_base_tool_zero
+    R, t = T[:3, :3], T[:3, 3]
+    return np.asarray(R.T @ (np.asarray(p_zero_tracker, dtype=float) - t))
