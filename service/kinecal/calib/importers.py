@@ -281,7 +281,9 @@ def read_table(
         raise InvalidInput(f"{source}: no data lines (only comments or blank)", loc=[source])
     delimiter = fmt.delimiter
     if delimiter is None:
-        delimiter = _detect_delimiter([line for _, line in content[:20]], fmt.decimal)
+        start = fmt.header_row if fmt.header_row is not None else 0
+        sample = [line for _, line in content[start : start + 20]] or [content[0][1]]
+        delimiter = _detect_delimiter(sample, fmt.decimal)
     if delimiter == "," and fmt.decimal == ",":
         raise InvalidInput(
             f"{source}: a decimal comma needs a delimiter other than ','",
