@@ -1,0 +1,136 @@
+"""Levenberg–Marquardt with the paper's μ schedule (eq 13), column-scaled.
+
+``Δz = −(Âᵀ + μ I)⁻¹ ĝ`` on the Jacobi-scaled normal equations ``Â = D⁻¹ JᵀJ D⁻¹``,
+``ĝ = D⁻¹ Jᵀ e``, ``D = sqrt(diag JᵀJ)`` (J and e weighted by 1/σ), so that μ does not depend on
+the units of the parameters: μ0 = 1 means a damping equal to each column's own curvature.
+μ is halved after a step that lowers the objective, doubled (and the step retried, no new
+Jacobian) after one that does not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import FloatArray, FreeView, Monitor, Problem, SolverOutput
+from .options import LMOptions
+from .robust import robust_solve
+
+
+@dataclass(frozen=True)
+class LMRun:
+    """Outcome of one LM run: free values ``z``, objective ``f``, final ``mu``, trials, status
+    (``"converged"``, ``"max-iterations"`` or ``"ineffective"`` when μ passed its cap)."""
+
+    z: FloatArray
+    f: float
+    mu: float
+    iterations: int
+    status: str
+    reason: str
+
+
+def levenberg_marquardt(
+    view: FreeView,
+    z0: FloatArray,
+    opts: LMOptions,
+    monitor: Monitor,
+    *,
+    phase: str = "lm",
+    iteration_offset: int = 0,
+) -> LMRun:
+    """Run LM from ``z0`` on ``view`` (weighted, free columns) with ``opts``."""
+    z = np.array(z0, dtype=float)
+    wr = view.wres(z)
+    f = view.objective(wr)
+    mu = float(opts.mu0)
+    J = view.wjac(z)
+    it = 0
+    status, reason = "max-iterations", f"reached max_iterations = {opts.max_iterations}"
+    while it < opts.max_iterations:
+        if opts.delta > 0 and view.rms_error(z) <= opts.delta:
+            status, reason = "converged", f"RMS error <= delta = {opts.delta:g} m"
+            break
+        g = J.T @ wr
+        A = J.T @ J
+        d = np.sqrt(np.diag(A))
+        d = np.where(d > 0, d, 1.0)
+        As = A / np.outer(d, d)
+        gs = g / d
+        rnorm = math.sqrt(float(wr @ wr))
+        if rnorm == 0.0 or float(np.max(np.abs(gs))) <= opts.gtol * rnorm:
+            status, reason = "converged", "gradient below gtol"
+            break
+        accepted = False
+        while it < opts.max_iterations:
+            M = As + mu * np.eye(As.shape[0])
+            try:
+                s = np.linalg.solve(M, -gs)
+            except np.linalg.LinAlgError:
+                s = np.linalg.lstsq(M, -gs, rcond=None)[0]
+            step = s / d
+            z_new = z + step
+            wr_new = view.wres(z_new)
+            f_new = view.objective(wr_new)
+            it += 1
+            if math.isfinite(f_new) and f_new < f:
+                rel = (f - f_new) / f if f > 0 else 0.0
+                z, wr, f = z_new, wr_new, f_new
+                mu *= opts.mu_decrease
+                monitor.step(phase, iteration_offset + it, f)
+                accepted = True
+                small_step = float(np.linalg.norm(s)) <= opts.xtol * (
+                    float(np.linalg.norm(d * z)) + opts.xtol
+                )
+                if rel < opts.ftol or small_step:
+                    status = "converged"
+                    reason = (
+                        "relative cost change below ftol"
+                        if rel < opts.ftol
+                        else ("step below xtol")
+                    )
+                    return LMRun(z, f, mu, it, status, reason)
+                break
+            # rejected: the quadratic model's predicted relative reduction tells whether there
+            # is anything left to gain (at the noise floor there is not).
+            pred = -(2.0 * float(gs @ s) + float(s @ As @ s)) / (rnorm * rnorm)
+            mu *= opts.mu_increase
+            monitor.step(phase, iteration_offset + it, f)
+            if pred < opts.ftol:
+                return LMRun(z, f, mu, it, "converged", "predicted reduction below ftol")
+            if mu > opts.mu_max:
+                return LMRun(z, f, mu, it, "ineffective", f"mu = {mu:g} exceeded {opts.mu_max:g}")
+        if accepted:
+            J = view.wjac(z)
+    return LMRun(z, f, mu, it, status, reason)
+
+
+_STATUS = {"converged": "converged", "max-iterations": "max-iterations", "ineffective": "stalled"}
+
+
+def solve_lm(
+    problem: Problem, opts: LMOptions, monitor: Monitor, rng: np.random.Generator
+) -> SolverOutput:
+    """The ``lm`` identifier: LM (with the optional robust loss) from ``x0``."""
+    del rng  # deterministic method
+    view = FreeView(problem)
+
+    def inner(z: FloatArray, offset: int) -> LMRun:
+        return levenberg_marquardt(view, z, opts, monitor, phase="lm", iteration_offset=offset)
+
+    run, weights, rounds = robust_solve(view, view.z0, opts, monitor, inner)
+    x = view.full(run.z)
+    msg = f"lm: {run.reason} after {run.iterations} iterations (mu = {run.mu:.3g})"
+    if opts.loss != "linear":
+        msg += f"; {opts.loss} loss, {rounds} IRLS rounds"
+    return SolverOutput(
+        x=x,
+        status=_STATUS[run.status],
+        message=msg,
+        iterations=len(monitor.history),
+        history=tuple(monitor.history),
+        robust_weights=weights,
+        info={"mu": run.mu, "irls_rounds": rounds},
+    )

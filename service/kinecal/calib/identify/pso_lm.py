@@ -1,0 +1,75 @@
+"""The paper's hybrid PSO-LM (Algorithm 1): a swarm finds the basin, LM converges in it.
+
+Cycle: PSO phase (K_PSO iterations, or until the RMS error ≤ λδ) → LM from the swarm's best
+(K_LM trials, μ0 = 1). LM converged → done. μ > ``mu_ineffective`` (1e3) → LM is ineffective:
+back to PSO with the worst particles replaced by new ones sampled around the current solution.
+LM used K_LM without converging → restart the cycle from the current solution (the swarm is
+re-seeded around it, the solution kept as the global best). At most ``max_cycles`` cycles.
+A robust loss, when chosen, is applied by IRLS in the LM phase and its weights carried into
+the following PSO phases.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import FloatArray, FreeView, Monitor, Problem, SolverOutput
+from .lm import LMRun, levenberg_marquardt
+from .options import PSOLMOptions
+from .pso import Swarm
+from .robust import robust_solve
+
+
+def solve_pso_lm(
+    problem: Problem, opts: PSOLMOptions, monitor: Monitor, rng: np.random.Generator
+) -> SolverOutput:
+    """The ``pso-lm`` identifier."""
+    view = FreeView(problem)
+    lm_opts = opts.lm()
+    swarm = Swarm(view, opts, rng)
+    stop = opts.transition * opts.delta
+    z = swarm.gbest
+    run: LMRun | None = None
+    weights: FloatArray | None = None
+    status, reason = "max-iterations", f"no convergence within max_cycles = {opts.max_cycles}"
+    lm_offset = 0
+    events: list[str] = []
+    cycle = 0
+    for cycle in range(1, opts.max_cycles + 1):
+        swarm.run(opts.pso_iterations, monitor, stop_rms=stop)
+        z_start = swarm.gbest
+
+        def inner(zz: FloatArray, offset: int, base: int = lm_offset) -> LMRun:
+            return levenberg_marquardt(
+                view, zz, lm_opts, monitor, phase="lm", iteration_offset=base + offset
+            )
+
+        run, weights, _ = robust_solve(view, z_start, lm_opts, monitor, inner)
+        lm_offset += run.iterations
+        z = run.z
+        if weights is not None:
+            swarm.refresh()
+        swarm.inject(z)
+        if run.status == "converged":
+            status, reason = "converged", run.reason
+            break
+        if run.status == "ineffective":
+            events.append(f"cycle {cycle}: LM ineffective ({run.reason}), worst particles replaced")
+            swarm.resample(z, opts.replace_fraction, opts.resample_spread)
+        else:
+            events.append(f"cycle {cycle}: LM used K_LM = {opts.lm_iterations}, restart")
+            swarm.resample(z, 1.0 - 1.0 / opts.particles, opts.resample_spread)
+            swarm.inject(z)
+    assert run is not None
+    msg = f"pso-lm: {reason} in cycle {cycle} (mu = {run.mu:.3g})"
+    if events:
+        msg += "; " + "; ".join(events)
+    return SolverOutput(
+        x=view.full(z),
+        status=status,
+        message=msg,
+        iterations=len(monitor.history),
+        history=tuple(monitor.history),
+        robust_weights=weights,
+        info={"cycles": cycle, "mu": run.mu},
+    )

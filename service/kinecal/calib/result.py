@@ -1,0 +1,341 @@
+"""The outcome of an identification: :class:`CalibrationResult` (frozen) and its JSON.
+
+SI inside (m, rad). :meth:`CalibrationResult.to_json` converts at the boundary: lengths in mm,
+angles in deg, every value next to its unit field.
+
+Uncertainty: the covariance of the free parameters is ``σ² (JᵀWJ)⁻¹`` at the solution (J the
+identification Jacobian of the free columns, W the weights, including a robust loss's IRLS
+weights). With the measurements' σ given (weights 1/σ) the covariance is absolute (σ² = 1 in
+weighted units); without, σ² is estimated from the residuals, ``Σ r² / (R − p)``. Parameters the
+data cannot determine are held at nominal and reported with ``identifiable: false`` and no std.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .identify.base import (
+    FloatArray,
+    IdentifiabilityLike,
+    MeasurementsLike,
+    Problem,
+    SolverOutput,
+)
+from .identify.options import Options, options_to_dict
+from .identify.robust import outlier_flags
+from .metrics import ErrorStatistics, error_norms, error_statistics, point_errors
+
+_UNIT_JSON = {"m": ("mm", 1e3), "rad": ("deg", 180.0 / math.pi)}
+
+
+def _num(v: float | None, factor: float = 1.0) -> float | None:
+    if v is None or not math.isfinite(v):
+        return None
+    return float(v) * factor
+
+
+@dataclass(frozen=True)
+class ParameterResult:
+    """One parameter, SI (``unit`` is ``"m"`` or ``"rad"``).
+
+    ``nominal`` value of the model, ``delta`` the identified correction (delta coordinates),
+    ``identified = nominal + delta``; ``std`` its standard deviation (None when not estimated);
+    ``identifiable``: False when the data cannot determine it; ``estimated``: it was free in the
+    solve (False when unidentifiable or fixed by the user).
+    """
+
+    name: str
+    group: str
+    unit: str
+    nominal: float
+    identified: float
+    delta: float
+    std: float | None
+    identifiable: bool
+    estimated: bool
+
+    def to_json(self) -> dict[str, Any]:
+        """Lengths in mm, angles in deg, with the ``unit`` field saying which."""
+        unit, f = _UNIT_JSON.get(self.unit, (self.unit, 1.0))
+        return {
+            "name": self.name,
+            "group": self.group,
+            "unit": unit,
+            "nominal": _num(self.nominal, f),
+            "identified": _num(self.identified, f),
+            "delta": _num(self.delta, f),
+            "std": _num(self.std, f),
+            "identifiable": self.identifiable,
+            "estimated": self.estimated,
+        }
+
+
+@dataclass(frozen=True)
+class Statistics:
+    """Error statistics before (``x0``: nominal robot, registration guess) and after, on the
+    training set and, when given, on the validation set."""
+
+    train_before: ErrorStatistics
+    train_after: ErrorStatistics
+    validation_before: ErrorStatistics | None
+    validation_after: ErrorStatistics | None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "train": {"before": self.train_before.to_json(), "after": self.train_after.to_json()}
+        }
+        if self.validation_before is not None and self.validation_after is not None:
+            out["validation"] = {
+                "before": self.validation_before.to_json(),
+                "after": self.validation_after.to_json(),
+            }
+        else:
+            out["validation"] = None
+        return out
+
+
+@dataclass(frozen=True)
+class PoseResidual:
+    """Residuals of one training pose after the solve: ``residuals (k, 3)`` m (predicted −
+    measured, NaN unseen), ``errors (k,)`` their norms, ``outlier (k,)`` flags."""
+
+    pose_id: str
+    residuals: FloatArray
+    errors: FloatArray
+    outlier: NDArray[np.bool_]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "pose_id": self.pose_id,
+            "error_mm": [_num(float(v), 1e3) for v in self.errors],
+            "residual_mm": [[_num(float(c), 1e3) for c in row] for row in self.residuals],
+            "outlier": [bool(b) for b in self.outlier],
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationResult:
+    """An identification result (SI). See the module docstring for the uncertainty model.
+
+    ``x (P,)`` final delta coordinates; ``parameters`` per parameter; ``covariance (p, p)`` of
+    the free parameters (SI, in the order of ``free_names``); ``sigma`` the per-residual noise
+    (m) given or estimated, ``sigma_source`` ``"given"`` or ``"estimated"``; ``outliers (m, k)``
+    flags per training (pose, marker); ``history`` (phase, iteration, cost); ``cost_before`` /
+    ``cost_after`` the objective (module :mod:`kinecal.calib.identify.base`); ``timing_s`` wall
+    time of solve + result, ``solve_s`` of the solver alone.
+    """
+
+    method: str
+    status: str
+    message: str
+    x: FloatArray
+    parameters: tuple[ParameterResult, ...]
+    free_names: tuple[str, ...]
+    covariance: FloatArray
+    sigma: float | None
+    sigma_source: str
+    statistics: Statistics
+    pose_residuals: tuple[PoseResidual, ...]
+    outliers: NDArray[np.bool_]
+    markers: tuple[str, ...]
+    identifiability: IdentifiabilityLike
+    history: tuple[tuple[str, int, float], ...]
+    iterations: int
+    cost_before: float
+    cost_after: float
+    cost_unit: str
+    options: dict[str, Any]
+    timing_s: float
+    solve_s: float
+    problem: Problem = field(repr=False)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def corrected_model(self) -> Any:
+        """The corrected :class:`~kinecal.calib.model.RobotModel` (``problem.apply(x)``)."""
+        return self.problem.apply(self.x)
+
+    @property
+    def T_tracker_base(self) -> FloatArray:
+        """Identified pose of the robot base in the tracker frame (4, 4), m."""
+        return np.asarray(self.problem.T_tracker_base(self.x))
+
+    @property
+    def marker_offsets(self) -> FloatArray:
+        """Identified marker positions in the tool frame (k, 3), m."""
+        return np.asarray(self.problem.marker_offsets(self.x))
+
+    def parameter(self, name: str) -> ParameterResult:
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-safe dict (issue 3 item 5): lengths mm, angles deg, units explicit."""
+        ident = self.identifiability
+        outliers = [
+            {
+                "pose_id": pr.pose_id,
+                "marker": self.markers[j],
+                "error_mm": _num(float(pr.errors[j]), 1e3),
+            }
+            for pr in self.pose_residuals
+            for j in np.flatnonzero(pr.outlier)
+        ]
+        return {
+            "method": self.method,
+            "status": self.status,
+            "message": self.message,
+            "length_unit": "mm",
+            "angle_unit": "deg",
+            "statistics": self.statistics.to_json(),
+            "parameters": [p.to_json() for p in self.parameters],
+            "identifiability": {
+                "rank": int(ident.rank),
+                "n_parameters": int(ident.n_parameters),
+                "condition_number": _num(float(ident.condition_number)),
+                "o1": _num(float(ident.o1)),
+                "unidentifiable": list(ident.unidentifiable),
+                "combinations": list(getattr(ident, "combinations", ())),
+            },
+            "noise": {
+                "sigma_mm": _num(self.sigma, 1e3) if self.sigma is not None else None,
+                "source": self.sigma_source,
+            },
+            "pose_residuals": [pr.to_json() for pr in self.pose_residuals],
+            "outliers": outliers,
+            "history": [
+                {"phase": ph, "iteration": it, "cost": _num(c)} for ph, it, c in self.history
+            ],
+            "cost_unit": self.cost_unit,
+            "cost_before": _num(self.cost_before),
+            "cost_after": _num(self.cost_after),
+            "iterations": self.iterations,
+            "options": self.options,
+            "timing": {"total_s": self.timing_s, "solve_s": self.solve_s},
+        }
+
+
+def _statistics(problem: Problem, x: FloatArray, ms: MeasurementsLike) -> ErrorStatistics:
+    pred = np.asarray(problem.predict(x, np.asarray(ms.q)))
+    return error_statistics(point_errors(pred, np.asarray(ms.points)))
+
+
+def covariance(
+    problem: Problem, x: FloatArray, robust_weights: FloatArray | None = None
+) -> tuple[FloatArray, float | None, str]:
+    """``(cov (p, p), sigma, source)`` of the free parameters at ``x`` (module docstring)."""
+    free = np.flatnonzero(np.asarray(problem.free, dtype=bool))
+    w = np.asarray(problem.weights, dtype=float)
+    if robust_weights is not None:
+        w = w * np.sqrt(robust_weights)
+    J = np.asarray(problem.jacobian(x), dtype=float)[:, free] * w[:, None]
+    r = np.asarray(problem.residuals(x), dtype=float) * w
+    R, p = J.shape
+    d = np.linalg.norm(J, axis=0)
+    d = np.where(d > 0, d, 1.0)
+    Js = J / d
+    cov_s = np.linalg.pinv(Js.T @ Js, rcond=1e-12, hermitian=True)
+    cov = cov_s / np.outer(d, d)
+    if problem.measurements.sigma is not None:
+        return cov, None, "given"
+    dof = R - p
+    s2 = float(r @ r) / dof if dof > 0 else float("nan")
+    return s2 * cov, math.sqrt(s2) if math.isfinite(s2) else None, "estimated"
+
+
+def build_result(
+    problem: Problem,
+    out: SolverOutput,
+    *,
+    method: str,
+    options: Options,
+    solve_s: float,
+    t_start: float,
+) -> CalibrationResult:
+    """Assemble a :class:`CalibrationResult` from a solver's output."""
+    x = np.array(out.x, dtype=float)
+    x.flags.writeable = False
+    x0 = np.asarray(problem.x0, dtype=float)
+    free = np.asarray(problem.free, dtype=bool)
+    cov, sigma, source = covariance(problem, x, out.robust_weights)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    unident = set(problem.identifiability.unidentifiable)
+    free_idx = {int(i): j for j, i in enumerate(np.flatnonzero(free))}
+    params = []
+    for i, spec in enumerate(problem.parameters):
+        delta = float(x[i])
+        params.append(
+            ParameterResult(
+                name=spec.name,
+                group=spec.group,
+                unit=spec.unit,
+                nominal=float(spec.nominal),
+                identified=float(spec.nominal) + delta,
+                delta=delta,
+                std=float(std[free_idx[i]]) if i in free_idx else None,
+                identifiable=spec.name not in unident,
+                estimated=bool(free[i]),
+            )
+        )
+    ms = problem.measurements
+    val = problem.validation
+    stats = Statistics(
+        train_before=_statistics(problem, x0, ms),
+        train_after=_statistics(problem, x, ms),
+        validation_before=_statistics(problem, x0, val) if val is not None else None,
+        validation_after=_statistics(problem, x, val) if val is not None else None,
+    )
+    outlier_k = float(getattr(options, "outlier_k", 5.0))
+    flags = outlier_flags(problem, x, outlier_k)
+    flags.flags.writeable = False
+    pts = np.asarray(ms.points)
+    res = point_errors(np.asarray(problem.predict(x, np.asarray(ms.q))), pts)
+    norms = error_norms(res)
+    poses = tuple(
+        PoseResidual(pid, res[j], norms[j], flags[j]) for j, pid in enumerate(ms.pose_ids)
+    )
+    weighted = ms.sigma is not None
+    n_poses = max(1, pts.shape[0])
+    w = np.asarray(problem.weights, dtype=float)
+
+    def cost(xx: FloatArray) -> float:
+        r = w * np.asarray(problem.residuals(xx), dtype=float)
+        return float(r @ r) / n_poses
+
+    cov.flags.writeable = False
+    return CalibrationResult(
+        method=method,
+        status=out.status,
+        message=out.message,
+        x=x,
+        parameters=tuple(params),
+        free_names=tuple(problem.names[i] for i in np.flatnonzero(free)),
+        covariance=cov,
+        sigma=sigma,
+        sigma_source=source,
+        statistics=stats,
+        pose_residuals=poses,
+        outliers=flags,
+        markers=tuple(ms.markers),
+        identifiability=problem.identifiability,
+        history=out.history,
+        iterations=out.iterations,
+        cost_before=cost(x0),
+        cost_after=cost(x),
+        cost_unit="1 (sigma-weighted)" if weighted else "m^2",
+        options=options_to_dict(options),
+        timing_s=time.perf_counter() - t_start,
+        solve_s=solve_s,
+        problem=problem,
+    )

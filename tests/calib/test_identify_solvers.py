@@ -1,0 +1,276 @@
+"""Identifiers on a small analytic problem (``_identify_toy``): seeded round trips with
+tolerances derived from σ, determinism, progress, cancellation, options, robust loss."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from _identify_toy import TRUTH, make_problem
+from scipy.optimize import least_squares
+
+from kinecal.calib.errors import Canceled, InvalidInput, NotIdentifiable, UnknownMethod
+from kinecal.calib.identify import (
+    METHODS,
+    LMOptions,
+    PSOLMOptions,
+    PSOOptions,
+    method_names,
+    options_from_dict,
+    solve,
+)
+from kinecal.calib.identify.base import FreeView, Problem
+
+SIGMA = 1e-5  # m (0.01 mm)
+FREE = np.arange(7)
+
+
+def predicted_std(problem, x, sigma=None):
+    """σ²(JᵀWJ)⁻¹ on the free columns computed independently of result.py."""
+    J = problem.jacobian(x)[:, problem.free] * problem.weights[:, None]
+    cov = np.linalg.inv(J.T @ J)
+    if sigma is not None:
+        cov = cov * sigma**2
+    return np.sqrt(np.diag(cov))
+
+
+def test_toy_jacobian_matches_central_differences():
+    p = make_problem()
+    x = TRUTH * 0.7
+    J = p.jacobian(x)
+    h = 1e-6
+    Jn = np.stack(
+        [(p.residuals(x + h * e) - p.residuals(x - h * e)) / (2 * h) for e in np.eye(8)], axis=1
+    )
+    assert np.max(np.abs(J - Jn)) <= 1e-6 * max(1.0, np.max(np.abs(J)))
+
+
+def test_toy_implements_protocol():
+    assert isinstance(make_problem(), Problem)
+
+
+def test_registry_names():
+    assert method_names() == ["lm", "ls", "pso", "pso-lm"]
+    assert set(METHODS) == {"ls", "lm", "pso", "pso-lm"}
+
+
+@pytest.mark.parametrize("method", ["ls", "lm", "pso-lm"])
+def test_round_trip_recovers_truth_within_noise(method):
+    p = make_problem(seed=3)
+    r = solve(p, method)
+    assert r.status == "converged", r.message
+    std = predicted_std(p, r.x)
+    err = r.x[FREE] - TRUTH[FREE]
+    # every free parameter within 4.5 predicted standard deviations
+    assert np.all(np.abs(err) <= 4.5 * std), err / std
+    # the reported std (σ given -> absolute covariance) equals the independent computation
+    reported = np.array([r.parameters[i].std for i in FREE])
+    np.testing.assert_allclose(reported, std, rtol=1e-6)
+    # validation error at the noise floor: mean of |N(0, σ² I₃)| is 1.596 σ
+    val = r.statistics.validation_after
+    assert val is not None
+    assert 1.1 * SIGMA <= val.mean <= 1.6 * SIGMA * 1.25
+    assert r.statistics.train_before.mean > 100 * SIGMA
+
+
+def test_lm_matches_scipy_weighted_least_squares_with_heteroscedastic_sigma():
+    sig = np.where(np.arange(40) % 2 == 0, 5e-6, 5e-5)
+    p = make_problem(seed=5, sigma=sig)
+    r = solve(p, "lm")
+    w = p.weights
+
+    def fun(z):
+        x = np.zeros(8)
+        x[FREE] = z
+        return w * p.residuals(x)
+
+    ref = least_squares(fun, np.zeros(7), method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    std = predicted_std(p, r.x)
+    assert np.all(np.abs(r.x[FREE] - ref.x) <= 1e-3 * std)
+
+
+def test_unweighted_sigma_estimated_from_residuals():
+    p = make_problem(seed=4, with_sigma=False)
+    r = solve(p, "lm")
+    assert r.sigma_source == "estimated"
+    assert r.sigma is not None and 0.8 * SIGMA < r.sigma < 1.2 * SIGMA
+    std = predicted_std(p, r.x, sigma=r.sigma)
+    reported = np.array([r.parameters[i].std for i in FREE])
+    np.testing.assert_allclose(reported, std, rtol=1e-6)
+    assert np.all(np.abs(r.x[FREE] - TRUTH[FREE]) <= 4.5 * std)
+    assert r.cost_unit == "m^2"
+
+
+def test_unidentifiable_parameter_held_at_nominal_without_std():
+    r = solve(make_problem(), "lm")
+    d = r.parameter("dummy")
+    assert d.identifiable is False and d.estimated is False
+    assert d.std is None and d.delta == 0.0 and d.identified == d.nominal
+    assert "dummy" not in r.free_names and len(r.free_names) == 7
+
+
+def test_pso_alone_improves_but_stays_in_box_and_is_reported():
+    p = make_problem(seed=1)
+    r = solve(p, "pso")
+    assert r.status == "max-iterations"
+    assert r.cost_after < r.cost_before / 100
+    assert np.all(r.x[FREE] >= p.lower[FREE]) and np.all(r.x[FREE] <= p.upper[FREE])
+    assert r.iterations == 40
+    assert [h[0] for h in r.history] == ["pso"] * 40
+    costs = [h[2] for h in r.history]
+    assert all(b <= a for a, b in itertools.pairwise(costs))  # global best monotone
+
+
+@pytest.mark.parametrize("method", ["pso", "pso-lm", "lm"])
+def test_seeded_and_deterministic(method):
+    p = make_problem(seed=2)
+    a = solve(p, method, seed=11)
+    b = solve(p, method, seed=11)
+    np.testing.assert_array_equal(a.x, b.x)
+    assert a.history == b.history
+
+
+def test_pso_seed_changes_swarm_but_pso_lm_converges_to_same_minimum():
+    p = make_problem(seed=2)
+    a, b = solve(p, "pso", seed=1), solve(p, "pso", seed=2)
+    assert not np.array_equal(a.x, b.x)
+    c, d = solve(p, "pso-lm", seed=1), solve(p, "pso-lm", seed=2)
+    std = predicted_std(p, c.x)
+    assert np.all(np.abs(c.x[FREE] - d.x[FREE]) <= 1e-3 * std)
+
+
+def test_progress_callback_reports_phases_and_iterations():
+    calls = []
+    r = solve(make_problem(), "pso-lm", progress=lambda ph, it, c: calls.append((ph, it, c)))
+    assert calls == list(r.history)
+    phases = [c[0] for c in calls]
+    assert phases[:40] == ["pso"] * 40 and phases[40] == "lm"
+    assert [c[1] for c in calls[:40]] == list(range(1, 41))
+    assert calls[-1][2] <= calls[0][2]
+
+
+@pytest.mark.parametrize("method", ["ls", "lm", "pso", "pso-lm"])
+def test_cancel_stops_within_one_iteration(method):
+    count = {"n": 0}
+
+    def progress(ph, it, c):
+        count["n"] += 1
+
+    def cancel():
+        return count["n"] >= 2
+
+    with pytest.raises(Canceled):
+        solve(make_problem(), method, progress=progress, cancel=cancel)
+    assert count["n"] == 2
+
+
+def test_cancel_before_start():
+    with pytest.raises(Canceled):
+        solve(make_problem(), "lm", cancel=lambda: True)
+
+
+def test_unknown_method_and_bad_options():
+    p = make_problem()
+    with pytest.raises(UnknownMethod, match="pso-lm"):
+        solve(p, "newton")
+    with pytest.raises(InvalidInput, match="particle"):
+        options_from_dict("pso", {"particle": 10})
+    with pytest.raises(InvalidInput, match="iterations"):
+        options_from_dict("pso", {"iterations": 2.5})
+    with pytest.raises(InvalidInput, match="loss"):
+        options_from_dict("lm", {"loss": "cauchy"})
+    with pytest.raises(InvalidInput, match="LMOptions"):
+        solve(p, "lm", PSOOptions())
+    with pytest.raises(InvalidInput, match="box"):
+        solve(p, "pso", {"box": {"nonexistent": 1.0}})
+    with pytest.raises(UnknownMethod):
+        options_from_dict("nope", {})
+
+
+def test_options_from_dict_builds_frozen_options_with_paper_defaults():
+    o = options_from_dict("pso-lm", {"particles": 30, "box": {"dh.rad": 0.1}})
+    assert isinstance(o, PSOLMOptions)
+    assert o.particles == 30 and o.box == (("dh.rad", 0.1),)
+    d = PSOLMOptions()
+    assert (d.particles, d.pso_iterations, d.lm_iterations) == (60, 40, 20)
+    assert (d.w_start, d.w_end, d.c1, d.c2, d.mu0, d.mu_ineffective) == (
+        0.9,
+        0.4,
+        1.8,
+        1.6,
+        1.0,
+        1e3,
+    )
+    assert d.delta == 0.0
+    with pytest.raises(AttributeError):
+        d.particles = 3  # type: ignore[misc]
+    assert LMOptions().mu0 == 1.0
+
+
+def test_too_few_poses_says_how_many_are_needed():
+    p = make_problem(m=2, validation=0)
+    with pytest.raises(NotIdentifiable, match="at least 3 poses"):
+        solve(p, "lm")
+
+
+def test_lm_schedule_halves_and_doubles_mu():
+    p = make_problem(seed=6)
+    view = FreeView(p)
+    from kinecal.calib.identify.base import Monitor
+    from kinecal.calib.identify.lm import levenberg_marquardt
+
+    run = levenberg_marquardt(view, view.z0, LMOptions(max_iterations=3), Monitor())
+    # three accepted steps from nominal on a smooth problem: μ = 1/8
+    assert run.iterations == 3 and run.mu == pytest.approx(0.125)
+    # a start at the minimum cannot improve: μ doubles (retry) until the predicted gain is nil
+    run2 = levenberg_marquardt(view, run.z, LMOptions(max_iterations=200), Monitor())
+    assert run2.status == "converged"
+
+
+def test_pso_lm_ineffective_lm_goes_back_to_pso():
+    # tiny mu cap: any rejected step makes LM "ineffective" -> back to PSO with resampling
+    p = make_problem(seed=7)
+    r = solve(p, "pso-lm", {"mu_ineffective": 1.5, "lm_iterations": 3, "max_cycles": 4})
+    phases = [h[0] for h in r.history]
+    assert phases.count("pso") > 40  # at least a second PSO phase ran
+    assert "restart" in r.message or "ineffective" in r.message
+
+
+def test_pso_lm_basin_large_joint_offsets():
+    # 30-60 deg offsets on every joint; box containing the truth
+    rng = np.random.default_rng(12)
+    truth = TRUTH.copy()
+    truth[:3] = np.deg2rad(rng.uniform(30, 60, 3) * rng.choice([-1, 1], 3))
+    p = make_problem(seed=8, truth=truth)
+    box = {"dh.rad": np.deg2rad(70.0), "dh.m": 5e-3}
+    r = solve(p, "pso-lm", {"box": box, "max_cycles": 8})
+    assert r.status == "converged", r.message
+    std = predicted_std(p, r.x)
+    assert np.all(np.abs(r.x[FREE] - truth[FREE]) <= 4.5 * std)
+
+
+@pytest.mark.parametrize("loss", ["huber", "soft-l1"])
+def test_robust_loss_downweights_and_flags_outliers(loss):
+    bad = {3: 2e-3, 17: 1e-3, 30: 3e-3}  # 1-3 mm gross errors at σ = 0.01 mm
+    p = make_problem(seed=9, outliers=bad)
+    plain = solve(p, "lm")
+    robust = solve(p, "lm", {"loss": loss})
+    std = predicted_std(p, robust.x)
+    err_robust = np.abs(robust.x[FREE] - TRUTH[FREE]) / std
+    err_plain = np.abs(plain.x[FREE] - TRUTH[FREE]) / std
+    assert np.all(err_robust <= 6.0), err_robust
+    assert err_plain.max() > 20.0
+    flagged = {j for j in range(40) if robust.outliers[j, 0]}
+    assert flagged == set(bad)
+    assert robust.statistics.validation_after.mean < 2.5 * SIGMA
+    assert "irls" in [h[0] for h in robust.history]
+    # the same with pso-lm
+    r2 = solve(p, "pso-lm", {"loss": loss})
+    assert {j for j in range(40) if r2.outliers[j, 0]} == set(bad)
+
+
+def test_outliers_flagged_also_with_linear_loss_when_gross():
+    p = make_problem(seed=10, outliers={5: 5e-3})
+    r = solve(p, "lm")
+    assert bool(r.outliers[5, 0])
