@@ -283,7 +283,7 @@ def build_result(
                 nominal=float(spec.nominal),
                 identified=float(spec.nominal) + delta,
                 delta=delta,
-                std=float(std[free_idx[i]]) if i in free_idx else None,
+                std=float(std[free_idx[i]]) if i in free_idx and spec.name not in unident else None,
                 identifiable=spec.name not in unident,
                 estimated=bool(free[i]),
             )

@@ -152,7 +152,8 @@ def residual_layout(problem: Problem) -> tuple[NDArray[np.intp], NDArray[np.intp
     """Pose and marker index of every residual, ``(R,)`` each.
 
     Residuals are ordered pose-major, then marker, then axis, over the *seen* points
-    (``docs/interfaces.md``). Uses ``problem.residual_pose`` / ``residual_marker`` when the
+    (``docs/interfaces.md``); rows after those (ridge rows of ``selection="all-ridge"``) get
+    index -1. Uses ``problem.residual_pose`` / ``residual_marker`` when the
     problem provides them.
     """
     rp = getattr(problem, "residual_pose", None)
@@ -162,7 +163,13 @@ def residual_layout(problem: Problem) -> tuple[NDArray[np.intp], NDArray[np.intp
     pts = np.asarray(problem.measurements.points)
     seen = ~np.isnan(pts).any(axis=2)  # (m, k)
     pose, marker = np.nonzero(seen)
-    return np.repeat(pose, 3).astype(np.intp), np.repeat(marker, 3).astype(np.intp)
+    pose3 = np.repeat(pose, 3).astype(np.intp)
+    marker3 = np.repeat(marker, 3).astype(np.intp)
+    extra = int(np.asarray(problem.weights).size) - pose3.size
+    if extra > 0:  # prior rows after the measured ones (e.g. a ridge toward nominal): no point
+        pad = np.full(extra, -1, dtype=np.intp)
+        pose3, marker3 = np.concatenate([pose3, pad]), np.concatenate([marker3, pad])
+    return pose3, marker3
 
 
 class FreeView:

@@ -25,17 +25,23 @@ CHI3_MEDIAN = 1.5382
 
 
 def point_index(problem: Problem) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-    """``(point_of_residual (R,), pose (n_pts,), marker (n_pts,))`` for the seen points."""
+    """``(point_of_residual (R,), pose (n_pts,), marker (n_pts,))`` for the seen points; rows
+    of no point (priors) have ``point_of_residual == n_pts``."""
     pose, marker = residual_layout(problem)
     k = max(1, len(problem.measurements.markers))
+    measured = pose >= 0
     pid = pose * k + marker
-    uniq, inv = np.unique(pid, return_inverse=True)
-    return inv.astype(np.intp), (uniq // k).astype(np.intp), (uniq % k).astype(np.intp)
+    uniq, inv_m = np.unique(pid[measured], return_inverse=True)
+    # rows that belong to no point (priors) go to an extra bin n_pts, ignored by the callers
+    inv = np.full(pid.shape, uniq.size, dtype=np.intp)
+    inv[measured] = inv_m
+    return inv, (uniq // k).astype(np.intp), (uniq % k).astype(np.intp)
 
 
 def point_norms(wr: FloatArray, point_of_residual: NDArray[np.intp], n_points: int) -> FloatArray:
     """Norm of the weighted residuals of every point, ``(n_points,)``."""
-    return np.sqrt(np.bincount(point_of_residual, weights=wr * wr, minlength=n_points))
+    sq = np.bincount(point_of_residual, weights=wr * wr, minlength=n_points + 1)
+    return np.sqrt(sq[:n_points])
 
 
 def robust_scale(u: FloatArray) -> float:
@@ -86,7 +92,7 @@ def robust_solve(
     rounds = 0
     offset = 0
     for rounds in range(1, opts.irls_iterations + 1):
-        view.set_extra(omega[inv])
+        view.set_extra(_expand(omega, inv))
         run = inner(z, offset)
         offset += run.iterations
         z = run.z
@@ -99,6 +105,11 @@ def robust_solve(
         omega = new
         if change <= opts.irls_tol:
             break
-    view.set_extra(omega[inv])
+    view.set_extra(_expand(omega, inv))
     assert run is not None
-    return run, omega[inv], rounds
+    return run, _expand(omega, inv), rounds
+
+
+def _expand(omega: FloatArray, inv: NDArray[np.intp]) -> FloatArray:
+    """Point weights to residual weights (prior rows keep weight 1)."""
+    return np.append(omega, 1.0)[inv]
