@@ -28,7 +28,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
 #: Modules of :mod:`kinecal.commands`; each defines ``register(subparsers)`` and sets
 #: ``handler`` (a ``Handler``) as the parser default of every subcommand it adds.
-COMMAND_MODULES: tuple[str, ...] = ("robots",)
+COMMAND_MODULES: tuple[str, ...] = ("robots", "importer")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -40,6 +40,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CalibError as exc:
         print(f"kinecal: error: {exc}", file=sys.stderr)
         for item in exc.errors:
+            if item.get("msg") == exc.message:
+                continue
             loc = ".".join(str(p) for p in item.get("loc", []))
             print(f"  at {loc}: {item.get('msg', '')}", file=sys.stderr)
         return 2

@@ -30,7 +30,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InvalidInput
+from .errors import InvalidInput, UnitError
 from .units import angle_scale, length_scale
 
 Convention = Literal["standard", "modified"]
@@ -342,11 +342,13 @@ def _parse_table(data: Mapping[str, Any]) -> DHTable:
             }
         )
     ls = as_ = 1.0
+    unit_problem = False
     for key, fn in (("length_unit", length_scale), ("angle_unit", angle_scale)):
         try:
             scale = fn(data.get(key), loc=[key])
-        except InvalidInput as exc:
+        except UnitError as exc:
             problems.extend(exc.errors)
+            unit_problem = True
             continue
         if key == "length_unit":
             ls = scale
@@ -432,7 +434,8 @@ def _parse_table(data: Mapping[str, Any]) -> DHTable:
         first = problems[0]
         where = ".".join(str(p) for p in first["loc"]) or "table"
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        raise InvalidInput(f"invalid DH table: {where}: {first['msg']}{more}", errors=problems)
+        cls = UnitError if unit_problem else InvalidInput
+        raise cls(f"invalid DH table: {where}: {first['msg']}{more}", errors=problems)
     return DHTable(
         name=str(name),
         convention=convention,  # type: ignore[arg-type]

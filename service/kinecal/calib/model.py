@@ -440,7 +440,8 @@ def urdf_fk(
     get their two coordinates, other joints sit at neutral). Returns (N,3)."""
     model = pin.buildModelFromXML(xml)
     data = model.createData()
-    fb, ft = model.getFrameId(base_frame), model.getFrameId(tool_frame)
+    body = pin.FrameType.BODY
+    fb, ft = model.getFrameId(base_frame, body), model.getFrameId(tool_frame, body)
     if fb >= model.nframes or ft >= model.nframes:
         raise InvalidInput(f"frames {base_frame!r}/{tool_frame!r} not in the reloaded URDF")
     idx = []

@@ -1,0 +1,133 @@
+"""Export of a calibrated robot: corrected URDF, corrected DH table, and the consistency check.
+
+The corrected URDF is the input URDF with corrected joint origins and nothing else changed
+(names, limits, inertias, visuals, mesh paths kept: see :meth:`RobotModel.with_chain`). Marker
+frames may be added as fixed child links of the tool frame. The tracker registration
+``T_tracker_base`` is *not* baked into the robot: it belongs to the measurement setup and is
+reported in the result.
+
+:func:`check` reloads the written XML with Pinocchio's own URDF parser and measures how far the
+marker positions it predicts are from the identified model's, on given configurations. This is
+the *export* check; held-out accuracy is a different number, reported with the statistics.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InvalidInput
+from .model import RobotModel, urdf_fk
+
+Array = NDArray[np.float64]
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def _fmt(v: float) -> str:
+    return repr(float(v)) if v != 0.0 else "0"
+
+
+def add_marker_frames(
+    xml: str, tool_frame: str, markers: Mapping[str, Sequence[float] | Array]
+) -> str:
+    """``xml`` with one fixed link ``<marker>`` per marker under ``tool_frame`` (offsets in m,
+    tool frame). Names must be URDF-safe and must not clash with existing links."""
+    if not markers:
+        return xml
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    root = ET.fromstring(xml, parser=parser)
+    existing = {el.get("name") for el in root.findall("link")}
+    for name, p in markers.items():
+        if not _NAME_RE.match(name):
+            raise InvalidInput(f"marker name {name!r} is not a valid URDF link name")
+        link = name if name not in existing else f"{name}_marker"
+        if link in existing:
+            raise InvalidInput(f"marker link {link!r} clashes with an existing link")
+        existing.add(link)
+        v = np.asarray(p, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise InvalidInput(f"marker {name!r} offset must be 3 finite numbers (m)")
+        root.append(
+            ET.Comment(f" kinecal: calibrated marker {name} (fixed frame on {tool_frame}) ")
+        )
+        ET.SubElement(root, "link", {"name": link})
+        joint = ET.SubElement(root, "joint", {"name": f"{link}_fixed_joint", "type": "fixed"})
+        ET.SubElement(joint, "parent", {"link": tool_frame})
+        ET.SubElement(joint, "child", {"link": link})
+        ET.SubElement(joint, "origin", {"xyz": " ".join(_fmt(x) for x in v), "rpy": "0 0 0"})
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+@dataclass(frozen=True)
+class ExportCheck:
+    """Reloaded-URDF consistency: max and RMS deviation (m) over poses × markers."""
+
+    max_deviation_m: float
+    rms_deviation_m: float
+    n_points: int
+    tolerance_m: float
+
+    @property
+    def passed(self) -> bool:
+        return self.max_deviation_m <= self.tolerance_m
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "max_deviation_mm": self.max_deviation_m * 1e3,
+            "rms_deviation_mm": self.rms_deviation_m * 1e3,
+            "n_points": self.n_points,
+            "tolerance_mm": self.tolerance_m * 1e3,
+            "passed": self.passed,
+        }
+
+
+def check(
+    xml: str,
+    model: RobotModel,
+    q: Array,
+    marker_offsets: Array | None = None,
+    *,
+    tolerance_m: float = 1e-9,
+) -> ExportCheck:
+    """Reload ``xml`` in Pinocchio (its URDF parser) and compare the positions of each marker
+    offset (k,3 in the tool frame, m; default the tool origin) on configurations q (N,n) with
+    ``model``'s. ``model`` is the identified robot."""
+    offsets = np.zeros((1, 3)) if marker_offsets is None else np.atleast_2d(marker_offsets)
+    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    devs = []
+    for p in offsets:
+        ref = model.positions(Q, p)
+        got = urdf_fk(xml, model.joint_names, model.base_frame, model.tool_frame, Q, p)
+        devs.append(np.linalg.norm(got - ref, axis=1))
+    d = np.concatenate(devs)
+    return ExportCheck(
+        max_deviation_m=float(d.max()),
+        rms_deviation_m=float(np.sqrt(np.mean(d**2))),
+        n_points=int(d.size),
+        tolerance_m=tolerance_m,
+    )
+
+
+def corrected_urdf(
+    model: RobotModel, markers: Mapping[str, Sequence[float] | Array] | None = None
+) -> str:
+    """The URDF of the identified ``model`` (already corrected through ``with_chain``), with
+    the calibrated marker frames added when given (name -> offset in the tool frame, m)."""
+    return add_marker_frames(model.urdf, model.tool_frame, markers or {})
+
+
+def corrected_dh(
+    model: RobotModel, *, length_unit: str = "mm", angle_unit: str = "deg"
+) -> dict[str, Any] | None:
+    """The corrected DH table of a DH robot identified with the ``dh`` error model (the schema
+    of the robot-models issue, in the given units); None for robots without a table."""
+    if model.dh is None:
+        return None
+    return model.dh.to_dict(length_unit=length_unit, angle_unit=angle_unit)
