@@ -1,0 +1,534 @@
+"""Geometric error models: named parameters, the parametrised chain, and ``apply(x)``.
+
+A calibration parameter vector ``x`` (P,) holds *corrections* to the nominal robot (SI: m, rad);
+``x = 0`` is the nominal robot with the initial registration and marker guesses. Three kinds of
+geometric parameters exist, each in its own group:
+
+``dh`` (DH robots, both conventions; named by table row ``i = 1..n``)
+    ``theta<i>, d<i>, a<i>, alpha<i>``: added to the row's values. Where the two joint axes that
+    a row connects are (nearly) parallel (|sin alpha| < sin(``parallel_tolerance``)), ``d`` of the
+    common normal is ill-conditioned (a tiny tilt moves the normal far away): that row uses
+    Hayati's ``beta<i>`` (rotation about y) instead of ``d<i>``, which stays at nominal. Standard
+    rows ``i = 1..n-1`` (``alpha_i`` between axes i and i+1) and modified rows ``i = 2..n``
+    (``alpha_{i-1}`` between axes i-1 and i) qualify; the reason is recorded in the warnings and in
+    :attr:`ParameterSpec.note`.
+``joint`` (any URDF)
+    ``<joint>.tx, .ty, .tz, .rx, .ry, .rz``: a twist δ = (v, ω) (pinocchio's ``[linear;
+    angular]`` order) composed on the joint placement, ``T_parent_joint ← T_parent_joint ·
+    exp6(δ)`` (:func:`pinocchio.exp6`), exactly what :meth:`ErrorModel.apply` writes back through
+    :meth:`RobotModel.with_chain`.
+``registration`` (measurements in the tracker frame)
+    ``T_tracker_base.tx .. .rz``: ``T_tracker_base = T0 · exp6(δ)``, T0 the closed-form guess.
+``marker`` (offsets of each marker in the tool frame)
+    ``<marker>.x, .y, .z``: ``p_tool_marker = p0 + δ``, p0 the given or estimated guess.
+
+Internally the model is a *chain* of ``n + 1`` slots with the joint motions between them::
+
+    p_meas = P_0(x) · J_1(q_1) · P_1(x) · ... · J_n(q_n) · P_n(x) · p_tool_marker(x)
+
+every ``J_i`` a rotation about / translation along the local z axis, every ``P_i`` a product of
+:class:`Factor` s (constants, elementary rotations/translations carrying one parameter, or an
+``exp6`` twist carrying six). The registration sits at the front of ``P_0``. This is what
+:mod:`kinecal.calib.residuals` evaluates fast, for one x or a whole swarm.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from .dh import DHJoint, DHTable
+from .errors import InvalidInput
+from .model import RobotModel
+
+Array = NDArray[np.float64]
+Group = Literal["dh", "joint", "registration", "marker"]
+GROUPS: tuple[str, ...] = ("dh", "joint", "registration", "marker")
+ErrorKind = Literal["dh", "joint-placement"]
+
+#: Column scales (typical size of a parameter): 1 mm for lengths, 1 mrad for angles. A 1 mrad
+#: rotation moves a point 1 m away by 1 mm, so at arm size the scaled columns are comparable.
+LENGTH_SCALE_M = 1e-3
+ANGLE_SCALE_RAD = 1e-3
+
+
+@dataclass(frozen=True)
+class ErrorModelOptions:
+    """Which geometric parameters to identify.
+
+    Attributes:
+        kind: ``"dh"`` (DH robots only) or ``"joint-placement"`` (any robot).
+        registration: identify ``T_tracker_base`` (6 params); None = iff the measurements are in
+            the tracker frame.
+        markers: identify the marker offsets (3 per marker); False = hold them at the guess.
+        fixed: parameter names, group names (``dh``, ``joint``, ``registration``, ``marker``) or
+            glob patterns (``"theta*"``, ``"joint_1.*"``) held at nominal.
+        selection: ``"identifiable"`` (free = the subset chosen by QR with column pivoting) or
+            ``"all-ridge"`` (all non-fixed parameters free, with ridge rows toward x0).
+        ridge: weight of the ridge rows (dimensionless): a deviation of one column scale
+            (1 mm / 1 mrad) costs like a residual of ``sqrt(ridge)`` mm.
+        hayati: use Hayati's beta instead of d on (nearly) parallel-axis DH rows.
+        parallel_tolerance: angle (rad) under which two consecutive axes count as parallel.
+        rank_rtol: singular values below ``rank_rtol · σ_max`` of the scaled Jacobian are zero.
+    """
+
+    kind: ErrorKind = "dh"
+    registration: bool | None = None
+    markers: bool = True
+    fixed: tuple[str, ...] = ()
+    selection: Literal["identifiable", "all-ridge"] = "identifiable"
+    ridge: float = 1e-6
+    hayati: bool = True
+    parallel_tolerance: float = math.radians(5.0)
+    rank_rtol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("dh", "joint-placement"):
+            raise InvalidInput(
+                f"error model kind must be 'dh' or 'joint-placement', got {self.kind!r}",
+                loc=["error_model", "kind"],
+            )
+        if self.selection not in ("identifiable", "all-ridge"):
+            raise InvalidInput(
+                f"selection must be 'identifiable' or 'all-ridge', got {self.selection!r}",
+                loc=["error_model", "selection"],
+            )
+        if not (math.isfinite(self.ridge) and self.ridge > 0):
+            raise InvalidInput("ridge must be positive", loc=["error_model", "ridge"])
+        if not (0 < self.parallel_tolerance < math.pi / 2):
+            raise InvalidInput(
+                "parallel_tolerance must be in (0, π/2) rad",
+                loc=["error_model", "parallel_tolerance"],
+            )
+        if not (0 < self.rank_rtol < 1):
+            raise InvalidInput("rank_rtol must be in (0, 1)", loc=["error_model", "rank_rtol"])
+        object.__setattr__(self, "fixed", tuple(str(f) for f in self.fixed))
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One calibration parameter.
+
+    Attributes:
+        name: e.g. ``"d2"``, ``"joint_3.rz"``, ``"T_tracker_base.tx"``, ``"tcp.y"``.
+        group: ``"dh" | "joint" | "registration" | "marker"``.
+        unit: ``"m"`` or ``"rad"`` (of the value, the delta, the scale).
+        nominal: value at x = 0, SI (DH value; 0 for twists; the marker guess coordinate).
+        scale: typical size for column scaling (1 mm or 1 mrad), SI.
+        link: 1-based joint / DH row index, or None (registration, marker).
+        note: why the parameter is there or special (e.g. Hayati replacement).
+    """
+
+    name: str
+    group: Group
+    unit: Literal["m", "rad"]
+    nominal: float
+    scale: float
+    link: int | None = None
+    note: str = ""
+
+
+FactorKind = Literal["const", "rx", "ry", "rz", "tx", "ty", "tz", "exp6"]
+
+
+@dataclass(frozen=True, eq=False)
+class Factor:
+    """One factor of a chain slot.
+
+    ``const``: the fixed transform ``T`` (4,4). ``rx|ry|rz`` / ``tx|ty|tz``: rotation about /
+    translation along a local axis by ``value + x[index[0]]`` (rad / m; no index: fixed value).
+    ``exp6``: ``exp6(x[index])`` with ``index`` the six parameter indices (v, ω).
+    """
+
+    kind: FactorKind
+    T: Array | None = None
+    index: tuple[int, ...] = ()
+    value: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Chain:
+    """The parametrised kinematic chain in measurement-frame coordinates.
+
+    Attributes:
+        slots: ``n + 1`` tuples of factors, ``P_0 .. P_n``.
+        joint_kinds: n, ``"revolute"`` (rotation about local z) or ``"prismatic"`` (along z).
+        marker_p0: (k, 3) marker guesses in the tool frame, m.
+        marker_index: (k, 3) parameter index of each marker coordinate, -1 when held fixed.
+    """
+
+    slots: tuple[tuple[Factor, ...], ...]
+    joint_kinds: tuple[str, ...]
+    marker_p0: Array
+    marker_index: NDArray[np.int64]
+
+
+def _axis_alignment(axis: Array) -> Array:
+    """A rotation C (4,4) with ``C · e_z = axis`` (so a joint about ``axis`` is C·Rz·Cᵀ)."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    C = np.eye(4)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(a @ z)
+    if c > 1 - 1e-15:
+        return C
+    if c < -1 + 1e-15:
+        C[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        return C
+    v = np.cross(z, a)
+    s = float(np.linalg.norm(v))
+    k = v / s
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    C[:3, :3] = np.eye(3) + s * K + (1 - c) * (K @ K)
+    return C
+
+
+def exp6_batch(delta: Array) -> Array:
+    """SE(3) exponential of twists ``delta`` (S, 6) = (v, ω) → (S, 4, 4); equals ``pin.exp6``."""
+    d = np.asarray(delta, dtype=float)
+    v, w = d[:, :3], d[:, 3:]
+    th2 = np.einsum("si,si->s", w, w)
+    th = np.sqrt(th2)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    A = np.where(small, 1 - th2 / 6 + th2 * th2 / 120, np.sin(ths) / ths)
+    B = np.where(small, 0.5 - th2 / 24 + th2 * th2 / 720, (1 - np.cos(ths)) / (ths * ths))
+    C = np.where(small, 1 / 6 - th2 / 120 + th2 * th2 / 5040, (ths - np.sin(ths)) / ths**3)
+    S = d.shape[0]
+    W = np.zeros((S, 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    W2 = W @ W
+    eye = np.eye(3)[None]
+    out = np.zeros((S, 4, 4))
+    out[:, :3, :3] = eye + A[:, None, None] * W + B[:, None, None] * W2
+    V = eye + B[:, None, None] * W + C[:, None, None] * W2
+    out[:, :3, 3] = np.einsum("sij,sj->si", V, v)
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _matches(name: str, group: str, patterns: Sequence[str]) -> bool:
+    return any(p == group or fnmatch.fnmatchcase(name, p) for p in patterns)
+
+
+@dataclass(frozen=True, eq=False)
+class ErrorModel:
+    """Named parameters + the parametrised chain for one robot and one measurement layout.
+
+    Built by :func:`build_error_model`; ``apply(x)`` gives the corrected :class:`RobotModel`.
+    """
+
+    model: RobotModel
+    options: ErrorModelOptions
+    parameters: tuple[ParameterSpec, ...]
+    chain: Chain
+    markers: tuple[str, ...]
+    T_tracker_base0: Array
+    fixed: NDArray[np.bool_]
+    warnings: tuple[str, ...] = field(default=())
+    _dh_rows: tuple[tuple[int, int, int, int, int], ...] = field(default=(), repr=False)
+
+    # ------------------------------------------------------------------ names
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.parameters)
+
+    def group_indices(self, group: str) -> NDArray[np.int64]:
+        """Indices of the parameters of ``group``."""
+        return np.array([i for i, p in enumerate(self.parameters) if p.group == group], dtype=int)
+
+    def _index(self, prefix: str) -> NDArray[np.int64]:
+        return np.array(
+            [i for i, p in enumerate(self.parameters) if p.name.startswith(prefix)], dtype=int
+        )
+
+    # ------------------------------------------------------------------ corrected pieces
+    def T_tracker_base(self, x: Array) -> Array:
+        """``T_tracker_base`` (4,4) for parameters x (identity frame when points are in base)."""
+        idx = self._index("T_tracker_base.")
+        if idx.size == 0:
+            return np.array(self.T_tracker_base0)
+        return np.asarray(self.T_tracker_base0) @ pin.exp6(np.asarray(x, float)[idx]).homogeneous
+
+    def marker_offsets(self, x: Array) -> Array:
+        """(k, 3) marker positions in the tool frame, m."""
+        xa = np.asarray(x, dtype=float)
+        p = np.array(self.chain.marker_p0, dtype=float)
+        mi = self.chain.marker_index
+        sel = mi >= 0
+        p[sel] += xa[mi[sel]]
+        return p
+
+    def dh_table(self, x: Array) -> DHTable | None:
+        """The corrected DH table (``dh`` error model only)."""
+        table = self.model.dh
+        if self.options.kind != "dh" or table is None:
+            return None
+        xa = np.asarray(x, dtype=float)
+        rows: list[DHJoint] = []
+        for j, (it, id_, ia, ial, ib) in zip(table.joints, self._dh_rows, strict=True):
+
+            def add(v: float, i: int) -> float:
+                return float(v + xa[i]) if i >= 0 else float(v)
+
+            rows.append(
+                DHJoint(
+                    theta=add(j.theta, it),
+                    d=add(j.d, id_),
+                    a=add(j.a, ia),
+                    alpha=add(j.alpha, ial),
+                    kind=j.kind,
+                    lower=j.lower,
+                    upper=j.upper,
+                    name=j.name,
+                    beta=add(j.beta, ib),
+                )
+            )
+        return table.with_joints(rows)
+
+    def placements(self, x: Array) -> tuple[tuple[Array, ...], Array]:
+        """Corrected joint placements ``T_parent_joint_i`` (n × (4,4)) and ``T_last_tool``."""
+        xa = np.asarray(x, dtype=float)
+        if self.options.kind == "dh":
+            table = self.dh_table(xa)
+            assert table is not None
+            return table.chain()
+        out = []
+        for j in self.model.joints:
+            idx = self._index(f"{j.name}.")
+            out.append(np.asarray(j.T_parent_joint) @ pin.exp6(xa[idx]).homogeneous)
+        return tuple(out), np.array(self.model.T_last_tool)
+
+    def apply(self, x: Array) -> RobotModel:
+        """The corrected robot (URDF with corrected joint origins; DH table attached for ``dh``).
+
+        Registration and marker offsets are not part of the robot (see :meth:`T_tracker_base`,
+        :meth:`marker_offsets`).
+        """
+        placements, T_last_tool = self.placements(x)
+        return self.model.with_chain(placements, T_last_tool, dh=self.dh_table(x))
+
+
+# --------------------------------------------------------------------------- construction
+def build_error_model(
+    model: RobotModel,
+    options: ErrorModelOptions,
+    *,
+    markers: Sequence[str],
+    marker_p0: Array,
+    T_tracker_base0: Array | None,
+    registration: bool,
+) -> ErrorModel:
+    """Parameters and chain of ``options`` for ``model``.
+
+    Args:
+        markers: k marker names. marker_p0: (k, 3) guesses in the tool frame, m.
+        T_tracker_base0: (4,4) initial registration (None = identity).
+        registration: whether the 6 registration parameters exist (free or fixed by name).
+    """
+    params: list[ParameterSpec] = []
+    warnings: list[str] = []
+    slots: list[list[Factor]] = [[] for _ in range(model.n_dof + 1)]
+    T0 = np.eye(4) if T_tracker_base0 is None else np.array(T_tracker_base0, dtype=float)
+
+    def new(
+        name: str,
+        group: Group,
+        unit: Literal["m", "rad"],
+        nominal: float,
+        link: int | None = None,
+        note: str = "",
+    ) -> int:
+        scale = LENGTH_SCALE_M if unit == "m" else ANGLE_SCALE_RAD
+        params.append(ParameterSpec(name, group, unit, float(nominal), scale, link, note))
+        return len(params) - 1
+
+    # registration first (front of P_0)
+    slots[0].append(Factor("const", T=T0))
+    if registration:
+        idx = tuple(
+            new(f"T_tracker_base.{c}", "registration", "m" if c[0] == "t" else "rad", 0.0)
+            for c in ("tx", "ty", "tz", "rx", "ry", "rz")
+        )
+        slots[0].append(Factor("exp6", index=idx))
+
+    dh_rows: list[tuple[int, int, int, int, int]] = []
+    if options.kind == "dh":
+        table = model.dh
+        if table is None:
+            raise InvalidInput(
+                f"robot {model.name!r} has no DH table; use the 'joint-placement' error model",
+                loc=["error_model", "kind"],
+            )
+        _check_dh_matches(model, table)
+        n = table.n_dof
+        slots[0].append(Factor("const", T=np.asarray(table.T_base_first)))
+        sin_tol = math.sin(options.parallel_tolerance)
+        for i, j in enumerate(table.joints):
+            r = i + 1
+            if table.convention == "standard":
+                qualifies = i < n - 1
+                pair = (r, r + 1)
+            else:
+                qualifies = i > 0
+                pair = (r - 1, r)
+            hayati = options.hayati and (
+                j.beta != 0.0 or (qualifies and abs(math.sin(j.alpha)) < sin_tol)
+            )
+            it = new(f"theta{r}", "dh", "rad", j.theta, r)
+            if hayati:
+                note = (
+                    f"Hayati beta{r} replaces d{r}: axes {pair[0]} and {pair[1]} are parallel "
+                    f"within {math.degrees(options.parallel_tolerance):g}° "
+                    f"(alpha{r} = {math.degrees(j.alpha):.6g}°), d{r} held at nominal"
+                )
+                ib = new(f"beta{r}", "dh", "rad", j.beta, r, note)
+                id_ = -1
+                warnings.append(note)
+            else:
+                id_ = new(f"d{r}", "dh", "m", j.d, r)
+                ib = -1
+            ia = new(f"a{r}", "dh", "m", j.a, r)
+            ial = new(f"alpha{r}", "dh", "rad", j.alpha, r)
+            dh_rows.append((it, id_, ia, ial, ib))
+
+            def ef(kind: FactorKind, v: float, pi: int) -> Factor:
+                return Factor(kind, index=(pi,) if pi >= 0 else (), value=float(v))
+
+            if table.convention == "standard":
+                # Rz(theta+q) Tz(d) Tx(a) Rx(alpha) Ry(beta); q on theta or d
+                tail = [ef("tx", j.a, ia), ef("rx", j.alpha, ial), ef("ry", j.beta, ib)]
+                if j.kind == "revolute":
+                    slots[r] += [ef("rz", j.theta, it), ef("tz", j.d, id_), *tail]
+                else:
+                    slots[i].append(ef("rz", j.theta, it))
+                    slots[r] += [ef("tz", j.d, id_), *tail]
+            else:
+                # Rx(alpha) Tx(a) Ry(beta) Rz(theta) [joint] Tz(d)
+                slots[i] += [
+                    ef("rx", j.alpha, ial),
+                    ef("tx", j.a, ia),
+                    ef("ry", j.beta, ib),
+                    ef("rz", j.theta, it),
+                ]
+                slots[r].insert(0, ef("tz", j.d, id_))
+        slots[n].append(Factor("const", T=np.asarray(table.T_last_tool)))
+    else:
+        prev_CT = np.eye(4)
+        for i, cj in enumerate(model.joints):
+            C = _axis_alignment(cj.axis)
+            slots[i].append(Factor("const", T=prev_CT @ np.asarray(cj.T_parent_joint)))
+            idx = tuple(
+                new(f"{cj.name}.{c}", "joint", "m" if c[0] == "t" else "rad", 0.0, i + 1)
+                for c in ("tx", "ty", "tz", "rx", "ry", "rz")
+            )
+            slots[i].append(Factor("exp6", index=idx))
+            slots[i].append(Factor("const", T=C))
+            prev_CT = C.T.copy()
+        slots[model.n_dof].append(Factor("const", T=prev_CT @ np.asarray(model.T_last_tool)))
+
+    k = len(markers)
+    p0 = np.array(marker_p0, dtype=float).reshape(k, 3)
+    mindex = np.full((k, 3), -1, dtype=np.int64)
+    if options.markers:
+        for jm, name in enumerate(markers):
+            for a in range(3):
+                mindex[jm, a] = new(f"{name}.{'xyz'[a]}", "marker", "m", p0[jm, a])
+
+    fixed = np.array([_matches(p.name, p.group, options.fixed) for p in params], dtype=bool)
+    unknown = [
+        f
+        for f in options.fixed
+        if f not in GROUPS and not any(fnmatch.fnmatchcase(p.name, f) for p in params)
+    ]
+    if unknown:
+        raise InvalidInput(
+            f"fixed parameter(s) {unknown} match no parameter of this error model "
+            f"(parameters: {[p.name for p in params]})",
+            loc=["error_model", "fixed"],
+        )
+    fixed.flags.writeable = False
+    chain = Chain(
+        slots=tuple(tuple(_merge_consts(s)) for s in slots),
+        joint_kinds=tuple(model.kinds),
+        marker_p0=p0,
+        marker_index=mindex,
+    )
+    p0.flags.writeable = False
+    mindex.flags.writeable = False
+    T0.flags.writeable = False
+    return ErrorModel(
+        model=model,
+        options=options,
+        parameters=tuple(params),
+        chain=chain,
+        markers=tuple(markers),
+        T_tracker_base0=T0,
+        fixed=fixed,
+        warnings=tuple(warnings),
+        _dh_rows=tuple(dh_rows),
+    )
+
+
+def _merge_consts(factors: Sequence[Factor]) -> list[Factor]:
+    """Merge consecutive constant factors; drop fixed elementary factors of value 0."""
+    out: list[Factor] = []
+    for f in factors:
+        if f.kind != "const" and f.kind != "exp6" and not f.index:
+            if f.value == 0.0:
+                continue
+            f = Factor("const", T=_elementary(f.kind, f.value))
+        if f.kind == "const" and out and out[-1].kind == "const":
+            prev = out.pop()
+            assert prev.T is not None and f.T is not None
+            f = Factor("const", T=np.asarray(prev.T) @ np.asarray(f.T))
+        out.append(f)
+    if not out:
+        out.append(Factor("const", T=np.eye(4)))
+    return out
+
+
+def _elementary(kind: str, v: float) -> Array:
+    T = np.eye(4)
+    c, s = math.cos(v), math.sin(v)
+    if kind == "rx":
+        T[1:3, 1:3] = [[c, -s], [s, c]]
+    elif kind == "ry":
+        T[0, 0], T[0, 2], T[2, 0], T[2, 2] = c, s, -s, c
+    elif kind == "rz":
+        T[0:2, 0:2] = [[c, -s], [s, c]]
+    else:
+        T["xyz".index(kind[1]), 3] = v
+    return T
+
+
+def _check_dh_matches(model: RobotModel, table: DHTable) -> None:
+    """The DH table must describe the model's chain (same placements at nominal)."""
+    if table.n_dof != model.n_dof:
+        raise InvalidInput(
+            f"the DH table has {table.n_dof} rows but the robot has {model.n_dof} joints",
+            loc=["error_model", "kind"],
+        )
+    placements, tool = table.chain()
+    ok = np.allclose(tool, model.T_last_tool, atol=1e-9)
+    for j, P in zip(model.joints, placements, strict=True):
+        ok = ok and np.allclose(j.axis, [0, 0, 1], atol=1e-12)
+        ok = ok and np.allclose(P, j.T_parent_joint, atol=1e-9)
+    if not ok:
+        raise InvalidInput(
+            f"robot {model.name!r}: its DH table does not reproduce its joint placements; "
+            "use the 'joint-placement' error model",
+            loc=["error_model", "kind"],
+        )

@@ -1,0 +1,183 @@
+"""Which parameters the poses and markers determine, and which combinations.
+
+The identification Jacobian J (R × P, m per unit parameter) is column-scaled by each parameter's
+typical size (1 mm for lengths, 1 mrad for angles: a 1 mrad rotation moves a point 1 m away by
+1 mm, so scaled columns are comparable at arm size), ``Js = J · diag(scale)`` (m per scale unit).
+On the candidate columns (parameters not held fixed):
+
+* singular values ``σ`` of ``Js``; rank = number of ``σ_i > rtol · σ_1``;
+* condition number ``σ_1 / σ_rank`` of the identifiable part;
+* observability index O1 = ``(σ_1 ··· σ_L)^(1/L) / √m`` over the ``L = rank`` non-zero singular
+  values and ``m`` poses (m per scale unit);
+* the identifiable subset: QR with column pivoting on ``Js`` (ties broken towards the earlier
+  parameter), the first ``rank`` pivots;
+* every other candidate is *unidentifiable*: held at nominal, its effect is absorbed by the
+  selected ones. Solving ``Js_S c = Js_u`` says how: the value identified for a selected
+  parameter s estimates ``s + Σ_u c_su · u`` (e.g. ``d2 - d3 + d4`` for three parallel axes);
+  these strings are :attr:`Identifiability.combinations`. Coefficients are in SI (m/rad where a
+  length absorbs an angle). A candidate whose column is zero has no effect at all (``no_effect``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    """Identifiability of a set of candidate parameters on given poses and markers.
+
+    Attributes:
+        rank: numerical rank of the scaled Jacobian on the candidate columns.
+        n_parameters: number of candidate (not fixed) parameters.
+        singular_values: (n_parameters,) of the scaled Jacobian, descending (m per scale unit).
+        condition_number: σ_1 / σ_rank (inf when rank is 0).
+        o1: observability index (σ_1···σ_rank)^(1/rank)/√m, m per scale unit.
+        selected: names of the identifiable subset (QR pivot order).
+        unidentifiable: names of candidates held at nominal.
+        no_effect: candidates whose column is zero (no influence on any measured point).
+        combinations: what each selected parameter really estimates when the unidentifiable ones
+            are absorbed, e.g. ``"d2 - d3 + d4"`` (only for selected parameters that absorb
+            something).
+        rtol: relative singular-value threshold used for the rank.
+        n_poses: number of poses m.
+    """
+
+    rank: int
+    n_parameters: int
+    singular_values: tuple[float, ...]
+    condition_number: float
+    o1: float
+    selected: tuple[str, ...]
+    unidentifiable: tuple[str, ...]
+    no_effect: tuple[str, ...]
+    combinations: tuple[str, ...]
+    rtol: float
+    n_poses: int
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-safe dict (the ``identifiability`` block of a result)."""
+        return {
+            "rank": self.rank,
+            "n_parameters": self.n_parameters,
+            "condition_number": (
+                self.condition_number if math.isfinite(self.condition_number) else None
+            ),
+            "o1": self.o1,
+            "singular_values": list(self.singular_values),
+            "selected": list(self.selected),
+            "unidentifiable": list(self.unidentifiable),
+            "no_effect": list(self.no_effect),
+            "combinations": list(self.combinations),
+            "rtol": self.rtol,
+            "n_poses": self.n_poses,
+        }
+
+
+def _fmt_coef(c: float, name: str) -> str:
+    sign = "-" if c < 0 else "+"
+    a = abs(c)
+    if abs(a - 1.0) < 1e-6:
+        return f" {sign} {name}"
+    return f" {sign} {a:.4g}*{name}"
+
+
+def analyze(
+    J: Array,
+    scales: Array,
+    names: Sequence[str],
+    candidates: NDArray[np.bool_],
+    *,
+    n_poses: int,
+    rtol: float = 1e-6,
+) -> tuple[Identifiability, NDArray[np.bool_]]:
+    """Identifiability of the ``candidates`` columns of ``J`` (R, P).
+
+    Args:
+        J: (R, P) identification Jacobian (m per SI unit).
+        scales: (P,) column scales (SI).
+        names: P parameter names.
+        candidates: (P,) True for parameters that may be identified (not fixed).
+        n_poses: m, for O1.
+        rtol: rank threshold relative to σ_1.
+
+    Returns:
+        (Identifiability, identifiable (P,) bool mask: the selected subset).
+    """
+    P = J.shape[1]
+    cand = np.flatnonzero(candidates)
+    ident = np.zeros(P, dtype=bool)
+    if cand.size == 0 or J.shape[0] == 0:
+        return (
+            Identifiability(
+                0,
+                int(cand.size),
+                tuple(0.0 for _ in cand),
+                math.inf,
+                0.0,
+                (),
+                tuple(names[int(i)] for i in cand),
+                (),
+                (),
+                rtol,
+                n_poses,
+            ),
+            ident,
+        )
+    Js = J[:, cand] * scales[cand][None, :]
+    sv = scipy.linalg.svdvals(Js)
+    smax = float(sv[0]) if sv.size else 0.0
+    tol = rtol * smax
+    rank = int(np.sum(sv > tol)) if smax > 0 else 0
+    # QR with column pivoting; a tiny bias (1e-9 relative, far above rounding, far below any
+    # physical difference) makes ties go to the earlier parameter, deterministically.
+    bias = 1.0 + 1e-9 * (cand.size - np.arange(cand.size)) / cand.size
+    _, _, piv = scipy.linalg.qr(Js * bias[None, :], mode="economic", pivoting=True)
+    sel_local = np.sort(piv[:rank])
+    sel = cand[sel_local]
+    ident[sel] = True
+    uni = [int(i) for i in cand if not ident[i]]
+    col_norm = np.linalg.norm(Js, axis=0)
+    no_effect = tuple(
+        names[int(cand[j])] for j in range(cand.size) if not ident[cand[j]] and col_norm[j] <= tol
+    )
+    combos: list[str] = []
+    if uni and rank > 0:
+        JS = J[:, sel] * scales[sel][None, :]
+        JU = J[:, uni] * scales[uni][None, :]
+        Cs, *_ = np.linalg.lstsq(JS, JU, rcond=None)  # scaled: JS·Cs = JU
+        # unscaled coefficient: Δs_identified = Δs + Σ_u c_su Δu, c_su = Cs_su·scale_u/scale_s
+        for a, s in enumerate(sel):
+            terms = []
+            for b, u in enumerate(uni):
+                if abs(Cs[a, b]) > 1e-6 and col_norm[np.searchsorted(cand, u)] > tol:
+                    c = Cs[a, b] * scales[u] / scales[s]
+                    terms.append(_fmt_coef(float(c), names[u]))
+            if terms:
+                combos.append(names[s] + "".join(terms))
+    nz = sv[:rank]
+    o1 = float(np.exp(np.mean(np.log(nz))) / math.sqrt(max(n_poses, 1))) if rank else 0.0
+    cond = float(nz[0] / nz[-1]) if rank else math.inf
+    info = Identifiability(
+        rank=rank,
+        n_parameters=int(cand.size),
+        singular_values=tuple(float(v) for v in sv) + (0.0,) * (cand.size - sv.size),
+        condition_number=cond,
+        o1=o1,
+        selected=tuple(names[i] for i in sel),
+        unidentifiable=tuple(names[i] for i in uni),
+        no_effect=no_effect,
+        combinations=tuple(combos),
+        rtol=rtol,
+        n_poses=n_poses,
+    )
+    ident.flags.writeable = False
+    return info, ident

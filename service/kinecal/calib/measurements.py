@@ -1,0 +1,645 @@
+"""Measured marker positions at commanded joint configurations.
+
+A :class:`MeasurementSet` is what a laser tracker (or a simulation) delivers: for each of ``m``
+poses the joint values ``q`` and the position of each of ``k`` markers (SMRs) on the tool,
+expressed either in the robot base frame (``frame="base"``) or in the tracker's own frame
+(``frame="tracker"``; a registration ``T_tracker_base`` is then identified with the robot).
+
+Everything inside is SI: joint values in rad (revolute) or m (prismatic), points in m, ``sigma``
+in m (per-axis standard deviation of each point). A marker that was not seen in a pose (beam
+lost) is NaN in ``points``. Sets are validated once, at creation, and then immutable (arrays are
+read-only).
+
+CSV format (one header row; units are given by the caller, never guessed)::
+
+    pose_id,joint_1,...,joint_n,x,y,z,sigma_mm              # one marker
+    pose_id,joint_1,...,joint_n,A_x,A_y,A_z,B_x,B_y,B_z     # markers "A" and "B"
+
+* one column per robot joint, named as the robot's joints (any order, all required);
+* ``x, y, z`` for a single marker (named ``"marker"``) or ``<marker>_x, <marker>_y, <marker>_z``
+  per marker;
+* optional ``pose_id`` (unique; default ``"1".."m"``), optional ``sigma_mm`` (per-axis σ of every
+  point of the row, always millimetres) or ``<marker>_sigma_mm`` per marker;
+* a marker missing in a pose: its three cells empty, or all three exactly zero (what trackers
+  write when the beam is lost) → NaN, with a warning;
+* blank lines and lines starting with ``#`` are ignored. Errors name the line and column.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal, cast
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InvalidInput
+from .units import angle_scale, length_scale
+
+Frame = Literal["base", "tracker"]
+FRAMES: tuple[str, ...] = ("base", "tracker")
+DEFAULT_MARKER = "marker"
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def _readonly(a: NDArray[Any]) -> NDArray[Any]:
+    a = np.ascontiguousarray(a)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class MeasurementSet:
+    """Validated measurements (SI). Build with :meth:`create`, :meth:`from_csv` or
+    :meth:`from_dict`, never with the bare constructor.
+
+    Attributes:
+        joint_names: names of the ``n`` joints, the column order of ``q``.
+        q: (m, n) joint values, rad (revolute) or m (prismatic).
+        markers: names of the ``k`` markers.
+        points: (m, k, 3) marker positions in ``frame``, m; NaN where a marker was not seen.
+        sigma: (m, k) per-axis standard deviation of each point, m; or None (unweighted).
+        frame: ``"base"`` (points in the robot base frame) or ``"tracker"`` (tracker frame).
+        pose_ids: (m,) unique pose identifiers.
+        warnings: things noticed while reading (lost beams, ...).
+    """
+
+    joint_names: tuple[str, ...]
+    q: NDArray[np.float64]
+    markers: tuple[str, ...]
+    points: NDArray[np.float64]
+    sigma: NDArray[np.float64] | None
+    frame: Frame
+    pose_ids: tuple[str, ...]
+    warnings: tuple[str, ...] = field(default=())
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def create(
+        cls,
+        joint_names: Sequence[str],
+        q: ArrayLike,
+        points: ArrayLike,
+        *,
+        frame: str,
+        markers: Sequence[str] | None = None,
+        sigma: ArrayLike | float | None = None,
+        pose_ids: Sequence[str] | None = None,
+        warnings: Iterable[str] = (),
+    ) -> MeasurementSet:
+        """Validate and freeze a measurement set (all arguments SI).
+
+        Args:
+            joint_names: n joint names (unique).
+            q: (m, n) joint values, rad / m; finite.
+            points: (m, k, 3) or (m, 3) (one marker) positions, m; NaN = marker not seen (all
+                three coordinates NaN), never ±inf.
+            frame: ``"base"`` or ``"tracker"``.
+            markers: k marker names (default ``("marker",)`` for one marker, ``m1..mk``).
+            sigma: per-axis σ in m: scalar, (m,), or (m, k); positive and finite; None = equal.
+            pose_ids: m unique ids (default ``"1".."m"``).
+        """
+        warn = list(warnings)
+        names = tuple(str(n) for n in joint_names)
+        if len(names) == 0:
+            raise InvalidInput("at least one joint name is required", loc=["joint_names"])
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise InvalidInput(f"duplicate joint names {dup}", loc=["joint_names"])
+        if frame not in FRAMES:
+            raise InvalidInput(f"frame must be one of {list(FRAMES)}, got {frame!r}", loc=["frame"])
+        try:
+            qa = np.array(q, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"q is not numeric: {exc}", loc=["q"]) from None
+        if qa.ndim == 1 and len(names) == 1:
+            qa = qa[:, None]
+        if qa.ndim != 2:
+            raise InvalidInput(f"q must be (m, n), got shape {qa.shape}", loc=["q"])
+        m, n = qa.shape
+        if n != len(names):
+            raise InvalidInput(
+                f"q has {n} columns but {len(names)} joint names were given", loc=["q"]
+            )
+        if m == 0:
+            raise InvalidInput("a measurement set needs at least one pose", loc=["q"])
+        bad = np.argwhere(~np.isfinite(qa))
+        if bad.size:
+            i, j = (int(v) for v in bad[0])
+            raise InvalidInput(
+                f"joint value of pose {i} joint {names[j]!r} is not finite ({qa[i, j]})",
+                loc=["q", i, names[j]],
+            )
+        try:
+            pa = np.array(points, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"points are not numeric: {exc}", loc=["points"]) from None
+        if pa.ndim == 2:
+            pa = pa[:, None, :]
+        if pa.ndim != 3 or pa.shape[0] != m or pa.shape[2] != 3:
+            raise InvalidInput(
+                f"points must be (m, k, 3) with m = {m}, got shape {pa.shape}", loc=["points"]
+            )
+        k = pa.shape[1]
+        if k == 0:
+            raise InvalidInput("at least one marker is required", loc=["points"])
+        if markers is None:
+            markers = (DEFAULT_MARKER,) if k == 1 else tuple(f"m{i + 1}" for i in range(k))
+        mk = tuple(str(s) for s in markers)
+        if len(mk) != k:
+            raise InvalidInput(f"{len(mk)} marker names for {k} markers in points", loc=["markers"])
+        dupm = sorted({s for s in mk if mk.count(s) > 1})
+        if dupm:
+            raise InvalidInput(f"duplicate marker names {dupm}", loc=["markers"])
+        for s in mk:
+            if not _NAME_RE.match(s):
+                raise InvalidInput(
+                    f"marker name {s!r} must match {_NAME_RE.pattern}", loc=["markers"]
+                )
+        if np.isinf(pa).any():
+            i, j, a = (int(v) for v in np.argwhere(np.isinf(pa))[0])
+            raise InvalidInput(
+                f"point of pose {i} marker {mk[j]!r} is infinite",
+                loc=["points", i, mk[j], "xyz"[a]],
+            )
+        nan = np.isnan(pa)
+        partial = nan.any(axis=2) & ~nan.all(axis=2)
+        if partial.any():
+            i, j = (int(v) for v in np.argwhere(partial)[0])
+            raise InvalidInput(
+                f"point of pose {i} marker {mk[j]!r} is partly NaN; a lost marker has all three "
+                "coordinates NaN",
+                loc=["points", i, mk[j]],
+            )
+        seen: NDArray[np.bool_] = np.asarray(~nan.all(axis=2))
+        if not seen.any():
+            raise InvalidInput("no marker was seen in any pose", loc=["points"])
+        if pose_ids is None:
+            ids = tuple(str(i + 1) for i in range(m))
+        else:
+            ids = tuple(str(s) for s in pose_ids)
+            if len(ids) != m:
+                raise InvalidInput(f"{len(ids)} pose ids for {m} poses", loc=["pose_ids"])
+            seen_ids: set[str] = set()
+            for i, s in enumerate(ids):
+                if s in seen_ids:
+                    raise InvalidInput(f"duplicate pose id {s!r}", loc=["pose_ids", i])
+                seen_ids.add(s)
+        sg: NDArray[np.float64] | None = None
+        if sigma is not None:
+            try:
+                sa = np.array(sigma, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise InvalidInput(f"sigma is not numeric: {exc}", loc=["sigma"]) from None
+            if sa.ndim == 0:
+                sa = np.full((m, k), float(sa))
+            elif sa.ndim == 1 and sa.shape[0] == m:
+                sa = np.repeat(sa[:, None], k, axis=1)
+            if sa.shape != (m, k):
+                raise InvalidInput(
+                    f"sigma must be a scalar, (m,) or (m, k) = ({m}, {k}), got {sa.shape}",
+                    loc=["sigma"],
+                )
+            badm = ~(np.isfinite(sa) & (sa > 0))
+            if badm.any():
+                i, j = (int(v) for v in np.argwhere(badm)[0])
+                raise InvalidInput(
+                    f"sigma of pose {i} marker {mk[j]!r} must be positive and finite "
+                    f"(got {sa[i, j]})",
+                    loc=["sigma", i, mk[j]],
+                )
+            sg = _readonly(sa)
+        empty_poses = np.flatnonzero(~seen.any(axis=1))
+        if empty_poses.size:
+            warn.append(
+                f"{empty_poses.size} pose(s) have no seen marker and contribute nothing: "
+                + ", ".join(ids[i] for i in empty_poses[:10])
+            )
+        never = [mk[j] for j in range(k) if not seen[:, j].any()]
+        if never:
+            warn.append(f"marker(s) {never} never seen; their offsets cannot be identified")
+        return cls(
+            joint_names=names,
+            q=_readonly(qa),
+            markers=mk,
+            points=_readonly(pa),
+            sigma=sg,
+            frame=cast(Frame, frame),
+            pose_ids=ids,
+            warnings=tuple(dict.fromkeys(warn)),
+        )
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_poses(self) -> int:
+        """Number of poses m."""
+        return int(self.q.shape[0])
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints n."""
+        return int(self.q.shape[1])
+
+    @property
+    def n_markers(self) -> int:
+        """Number of markers k."""
+        return int(self.points.shape[1])
+
+    @property
+    def seen(self) -> NDArray[np.bool_]:
+        """(m, k) True where the marker was measured."""
+        return ~np.isnan(self.points[:, :, 0])
+
+    @property
+    def n_points(self) -> int:
+        """Number of measured points (seen pose × marker pairs)."""
+        return int(self.seen.sum())
+
+    def __len__(self) -> int:
+        return self.n_poses
+
+    # ------------------------------------------------------------------ derived sets
+    def subset(self, indices: Sequence[int] | NDArray[np.integer[Any]]) -> MeasurementSet:
+        """The poses at ``indices`` (in that order), re-validated."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < -self.n_poses or idx.max() >= self.n_poses):
+            raise InvalidInput(f"pose index out of range 0..{self.n_poses - 1}", loc=["indices"])
+        return MeasurementSet.create(
+            self.joint_names,
+            self.q[idx],
+            self.points[idx],
+            frame=self.frame,
+            markers=self.markers,
+            sigma=None if self.sigma is None else self.sigma[idx],
+            pose_ids=[self.pose_ids[int(i)] for i in idx],
+        )
+
+    def reorder_joints(self, joint_names: Sequence[str]) -> MeasurementSet:
+        """The same set with the joint columns in the order ``joint_names`` (same names)."""
+        names = tuple(joint_names)
+        if names == self.joint_names:
+            return self
+        if sorted(names) != sorted(self.joint_names):
+            raise InvalidInput(
+                f"joint names {list(self.joint_names)} do not match {list(names)}",
+                loc=["joint_names"],
+            )
+        perm = [self.joint_names.index(n) for n in names]
+        return MeasurementSet.create(
+            names,
+            self.q[:, perm],
+            self.points,
+            frame=self.frame,
+            markers=self.markers,
+            sigma=self.sigma,
+            pose_ids=self.pose_ids,
+            warnings=self.warnings,
+        )
+
+    # ------------------------------------------------------------------ hashing, dicts
+    def sha256(self) -> str:
+        """Content hash (hex) of the SI arrays, the names, the frame and the pose ids.
+
+        Independent of how the set was read (CSV units, column order of markers is kept);
+        NaN is hashed canonically. ``warnings`` are not part of the content.
+        """
+        h = hashlib.sha256()
+        h.update(b"kinecal.MeasurementSet.v1\0")
+        for part in (self.joint_names, self.markers, self.pose_ids, (self.frame,)):
+            h.update("\x1f".join(part).encode())
+            h.update(b"\0")
+        h.update(np.ascontiguousarray(self.q, dtype="<f8").tobytes())
+        pts = np.where(np.isnan(self.points), np.nan, self.points).astype("<f8")
+        h.update(np.ascontiguousarray(pts).tobytes())
+        if self.sigma is None:
+            h.update(b"nosigma")
+        else:
+            h.update(np.ascontiguousarray(self.sigma, dtype="<f8").tobytes())
+        return h.hexdigest()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict, SI units (``length_unit: "m"``, ``angle_unit: "rad"``); NaN → None."""
+        pts: list[list[list[float | None]]] = [
+            [[None if math.isnan(v) else float(v) for v in p] for p in pose]
+            for pose in self.points.tolist()
+        ]
+        return {
+            "joint_names": list(self.joint_names),
+            "markers": list(self.markers),
+            "frame": self.frame,
+            "length_unit": "m",
+            "angle_unit": "rad",
+            "pose_ids": list(self.pose_ids),
+            "q": self.q.tolist(),
+            "points": pts,
+            "sigma": None if self.sigma is None else self.sigma.tolist(),
+            "warnings": list(self.warnings),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> MeasurementSet:
+        """Inverse of :meth:`to_dict` (the dict must say ``length_unit: "m"``,
+        ``angle_unit: "rad"``)."""
+        if not isinstance(d, Mapping):
+            raise InvalidInput("measurement set must be an object", loc=[])
+        for key in ("joint_names", "q", "points", "frame"):
+            if key not in d:
+                raise InvalidInput(f"missing field {key!r}", loc=[key])
+        lu = length_scale(d.get("length_unit"), loc=["length_unit"])
+        au = angle_scale(d.get("angle_unit"), loc=["angle_unit"])
+        if lu != 1.0 or au != 1.0:
+            raise InvalidInput(
+                "a serialised measurement set is SI (length_unit 'm', angle_unit 'rad')",
+                loc=["length_unit"],
+            )
+        pts = np.array(
+            [[[np.nan if v is None else v for v in p] for p in pose] for pose in d["points"]],
+            dtype=np.float64,
+        )
+        return cls.create(
+            d["joint_names"],
+            d["q"],
+            pts,
+            frame=d["frame"],
+            markers=d.get("markers"),
+            sigma=d.get("sigma"),
+            pose_ids=d.get("pose_ids"),
+            warnings=d.get("warnings", ()),
+        )
+
+    # ------------------------------------------------------------------ CSV
+    @classmethod
+    def from_csv(
+        cls,
+        text: str,
+        *,
+        joint_names: Sequence[str],
+        angle_unit: str | None,
+        length_unit: str | None,
+        frame: str,
+        joint_kinds: Sequence[str] | None = None,
+    ) -> MeasurementSet:
+        """Read the CSV format of the module docstring.
+
+        Args:
+            text: the file content.
+            joint_names: the robot's joint names; every one must be a column.
+            angle_unit: ``"rad"`` or ``"deg"`` for revolute joint columns (required).
+            length_unit: ``"m"`` or ``"mm"`` for points and prismatic joints (required).
+            frame: ``"base"`` or ``"tracker"``.
+            joint_kinds: ``"revolute"``/``"prismatic"`` per joint name (default all revolute).
+        Raises:
+            UnitError: a unit missing or unknown. InvalidInput: malformed content; the error's
+            ``loc`` is ``["line", <1-based line number>, <column name>]``.
+        """
+        ascale = angle_scale(angle_unit, loc=["angle_unit"])
+        lscale = length_scale(length_unit, loc=["length_unit"])
+        names = tuple(joint_names)
+        kinds = tuple(joint_kinds) if joint_kinds is not None else ("revolute",) * len(names)
+        if len(kinds) != len(names):
+            raise InvalidInput("one joint kind per joint name is required", loc=["joint_kinds"])
+        if frame not in FRAMES:
+            raise InvalidInput(f"frame must be one of {list(FRAMES)}, got {frame!r}", loc=["frame"])
+        rows: list[tuple[int, list[str]]] = []
+        reader = csv.reader(io.StringIO(text))
+        for lineno, row in enumerate(reader, start=1):
+            if not row or all(c.strip() == "" for c in row):
+                continue
+            if row[0].lstrip().startswith("#"):
+                continue
+            rows.append((reader.line_num if reader.line_num else lineno, [c.strip() for c in row]))
+        if not rows:
+            raise InvalidInput("the CSV is empty (a header row is required)", loc=["line", 1])
+        hline, header = rows[0]
+        for j, cname0 in enumerate(header):
+            if cname0 == "":
+                raise InvalidInput(
+                    f"empty column name at position {j + 1} of the header",
+                    loc=["line", hline, j + 1],
+                )
+        dups = sorted({c for c in header if header.count(c) > 1})
+        if dups:
+            raise InvalidInput(f"duplicate columns {dups} in the header", loc=["line", hline])
+        missing = [n for n in names if n not in header]
+        if missing:
+            raise InvalidInput(
+                f"joint column(s) {missing} missing; the header must name every robot joint "
+                f"({list(names)})",
+                loc=["line", hline, missing[0]],
+            )
+        col = {c: j for j, c in enumerate(header)}
+        marker_cols: dict[str, dict[str, int]] = {}
+        sigma_cols: dict[str, int] = {}
+        row_sigma: int | None = col.get("sigma_mm")
+        pose_col: int | None = col.get("pose_id")
+        known = set(names) | {"sigma_mm", "pose_id"}
+        if {"x", "y", "z"} & set(header):
+            for a in "xyz":
+                if a not in col:
+                    raise InvalidInput(
+                        f"column {a!r} missing (x, y, z come together)", loc=["line", hline, a]
+                    )
+            marker_cols[DEFAULT_MARKER] = {a: col[a] for a in "xyz"}
+            known |= {"x", "y", "z"}
+        for c in header:
+            if c in known:
+                continue
+            mm = re.match(r"^(.+)_sigma_mm$", c)
+            if mm:
+                sigma_cols[mm.group(1)] = col[c]
+                continue
+            mm = re.match(r"^(.+)_([xyz])$", c)
+            if mm:
+                marker_cols.setdefault(mm.group(1), {})[mm.group(2)] = col[c]
+                continue
+            raise InvalidInput(
+                f"unknown column {c!r}; expected joint names {list(names)}, x/y/z or "
+                "<marker>_x/_y/_z, pose_id, sigma_mm, <marker>_sigma_mm",
+                loc=["line", hline, c],
+            )
+        if not marker_cols:
+            raise InvalidInput("no point columns (x, y, z or <marker>_x, ...)", loc=["line", hline])
+        if DEFAULT_MARKER in marker_cols and len(marker_cols) > 1 and "x" in col:
+            raise InvalidInput(
+                "use either x, y, z (one marker) or <marker>_x, ... (several), not both",
+                loc=["line", hline],
+            )
+        for mname, axes in marker_cols.items():
+            for a in "xyz":
+                if a not in axes:
+                    raise InvalidInput(
+                        f"column {mname}_{a!r} missing for marker {mname!r}",
+                        loc=["line", hline, f"{mname}_{a}"],
+                    )
+        for mname in sigma_cols:
+            if mname not in marker_cols:
+                raise InvalidInput(
+                    f"sigma column for unknown marker {mname!r}",
+                    loc=["line", hline, f"{mname}_sigma_mm"],
+                )
+        mnames = tuple(marker_cols)
+        k = len(mnames)
+        data = rows[1:]
+        if not data:
+            raise InvalidInput("the CSV has a header but no data rows", loc=["line", hline])
+        m = len(data)
+        q = np.empty((m, len(names)))
+        pts = np.empty((m, k, 3))
+        any_sigma = row_sigma is not None or bool(sigma_cols)
+        sig = np.full((m, k), np.nan)
+        ids: list[str] = []
+        lost: list[str] = []
+
+        def num(line: int, cname: str, cell: str) -> float:
+            try:
+                v = float(cell)
+            except ValueError:
+                raise InvalidInput(
+                    f"line {line}, column {cname!r}: {cell!r} is not a number",
+                    loc=["line", line, cname],
+                ) from None
+            if not math.isfinite(v):
+                raise InvalidInput(
+                    f"line {line}, column {cname!r}: {cell!r} is not finite",
+                    loc=["line", line, cname],
+                )
+            return v
+
+        for i, (line, row) in enumerate(data):
+            if len(row) != len(header):
+                raise InvalidInput(
+                    f"line {line} has {len(row)} cells, the header has {len(header)}",
+                    loc=["line", line],
+                )
+            for jn, (n, kind) in enumerate(zip(names, kinds, strict=True)):
+                cell = row[col[n]]
+                if cell == "":
+                    raise InvalidInput(
+                        f"line {line}, column {n!r}: joint value missing", loc=["line", line, n]
+                    )
+                q[i, jn] = num(line, n, cell) * (lscale if kind == "prismatic" else ascale)
+            pid = row[pose_col] if pose_col is not None else str(i + 1)
+            if pid == "":
+                raise InvalidInput(
+                    f"line {line}, column 'pose_id': empty pose id", loc=["line", line, "pose_id"]
+                )
+            ids.append(pid)
+            for jm, mname in enumerate(mnames):
+                cells = [row[marker_cols[mname][a]] for a in "xyz"]
+                cnames = [
+                    a if mname == DEFAULT_MARKER and "x" in col else f"{mname}_{a}" for a in "xyz"
+                ]
+                if all(c == "" for c in cells):
+                    pts[i, jm] = np.nan
+                    lost.append(f"{pid}:{mname}")
+                    continue
+                for c, cn in zip(cells, cnames, strict=True):
+                    if c == "":
+                        raise InvalidInput(
+                            f"line {line}, column {cn!r}: empty cell while the other coordinates "
+                            "of the marker are given",
+                            loc=["line", line, cn],
+                        )
+                vals = [num(line, cn, c) for c, cn in zip(cells, cnames, strict=True)]
+                if all(v == 0.0 for v in vals):
+                    pts[i, jm] = np.nan
+                    lost.append(f"{pid}:{mname}")
+                    continue
+                pts[i, jm] = np.array(vals) * lscale
+            if any_sigma:
+                for jm, mname in enumerate(mnames):
+                    cidx = sigma_cols.get(mname, row_sigma)
+                    cname = f"{mname}_sigma_mm" if mname in sigma_cols else "sigma_mm"
+                    if cidx is None or row[cidx] == "":
+                        raise InvalidInput(
+                            f"line {line}, column {cname!r}: sigma missing",
+                            loc=["line", line, cname],
+                        )
+                    s = num(line, cname, row[cidx])
+                    if s <= 0:
+                        raise InvalidInput(
+                            f"line {line}, column {cname!r}: sigma must be > 0",
+                            loc=["line", line, cname],
+                        )
+                    sig[i, jm] = s * 1e-3
+        warns: list[str] = []
+        if lost:
+            shown = ", ".join(lost[:10]) + (" ..." if len(lost) > 10 else "")
+            warns.append(
+                f"{len(lost)} marker reading(s) missing (empty or all-zero cells, beam lost) "
+                f"treated as not seen: {shown}"
+            )
+        seen_ids: dict[str, int] = {}
+        for i, pid in enumerate(ids):
+            if pid in seen_ids:
+                raise InvalidInput(
+                    f"line {data[i][0]}, column 'pose_id': duplicate pose id {pid!r} "
+                    f"(first on line {data[seen_ids[pid]][0]})",
+                    loc=["line", data[i][0], "pose_id"],
+                )
+            seen_ids[pid] = i
+        return cls.create(
+            names,
+            q,
+            pts,
+            frame=frame,
+            markers=mnames,
+            sigma=sig if any_sigma else None,
+            pose_ids=ids,
+            warnings=warns,
+        )
+
+    def to_csv(
+        self,
+        *,
+        length_unit: str,
+        angle_unit: str,
+        joint_kinds: Sequence[str] | None = None,
+    ) -> str:
+        """Write the CSV format (``pose_id``, joints, points, ``sigma_mm`` if σ is known).
+
+        Lost markers are written as empty cells. Values are written with 17 significant digits,
+        so ``from_csv(to_csv(...))`` reproduces the set to the last bit up to unit rounding.
+        """
+        ascale = angle_scale(angle_unit, loc=["angle_unit"])
+        lscale = length_scale(length_unit, loc=["length_unit"])
+        kinds = tuple(joint_kinds) if joint_kinds is not None else ("revolute",) * self.n_joints
+        single = self.n_markers == 1 and self.markers[0] == DEFAULT_MARKER
+        header = ["pose_id", *self.joint_names]
+        for mname in self.markers:
+            header += list("xyz") if single else [f"{mname}_{a}" for a in "xyz"]
+        per_marker_sigma = False
+        if self.sigma is not None:
+            per_marker_sigma = bool(np.any(self.sigma != self.sigma[:, :1]))
+            if per_marker_sigma:
+                header += [f"{mname}_sigma_mm" for mname in self.markers]
+            else:
+                header.append("sigma_mm")
+        out = io.StringIO()
+        w = csv.writer(out, lineterminator="\n")
+        w.writerow(header)
+
+        def f(v: float) -> str:
+            return "" if math.isnan(v) else format(v, ".17g")
+
+        for i in range(self.n_poses):
+            row = [self.pose_ids[i]]
+            row += [
+                f(self.q[i, j] / (lscale if kinds[j] == "prismatic" else ascale))
+                for j in range(self.n_joints)
+            ]
+            for jm in range(self.n_markers):
+                row += [f(v / lscale) for v in self.points[i, jm]]
+            if self.sigma is not None:
+                if per_marker_sigma:
+                    row += [f(s * 1e3) for s in self.sigma[i]]
+                else:
+                    row.append(f(self.sigma[i, 0] * 1e3))
+            w.writerow(row)
+        return out.getvalue()
