@@ -125,7 +125,7 @@ def sample_points_figure(
 
 
 def axis_errors_figure(
-    before: ArrayLike,
+    before: ArrayLike | None,
     after: ArrayLike | None = None,
     *,
     title: str = "Position error per point",
@@ -135,14 +135,16 @@ def axis_errors_figure(
     (the paper's Figs. 6–8): one panel before, one after, each on its own scale, with the x, y,
     z components and the error norm per point.
 
-    ``before`` / ``after`` (N, 3) m.
+    ``before`` / ``after`` (N, 3) m; either may be None (that panel is left out), not both.
     """
-    b = _points(before, "before") * _MM
+    b = None if before is None else _points(before, "before") * _MM
     a = None if after is None else _points(after, "after") * _MM
-    if a is not None and a.shape != b.shape:
+    if a is None and b is None:
+        raise ValueError("axis_errors_figure needs before or after errors")
+    if a is not None and b is not None and a.shape != b.shape:
         raise ValueError(f"after has shape {a.shape}, before {b.shape}")
-    idx = np.arange(1, len(b) + 1)
-    panels = [("before", b)] if a is None else [("before", b), ("after", a)]
+    panels = [(name, v) for name, v in (("before", b), ("after", a)) if v is not None]
+    idx = np.arange(1, len(panels[0][1]) + 1)
     with rc_context(_RC):
         fig = Figure(figsize=(7.2, 2.9 * len(panels) + 0.4))
         axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))

@@ -13,7 +13,6 @@ Inside everything is SI; the page shows millimetres and degrees, and says so in 
 from __future__ import annotations
 
 import html
-import importlib
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..calib import export
 from . import figures
 
 __all__ = ["ReportContext", "render_report"]
@@ -46,7 +46,8 @@ tr.unid td{color:#888;font-style:italic}
 min-width:150px}
 .kpi b{display:block;font-size:1.35em}
 figure{margin:1em 0;background:#fff;border:1px solid #d6dbe1;border-radius:6px;padding:8px}
-figure svg{width:100%;max-width:900px;height:auto;display:block}figcaption{color:#444;font-size:.88em;margin-top:4px}
+figure svg{width:100%;max-width:900px;height:auto;display:block}
+figcaption{color:#444;font-size:.88em;margin-top:4px}
 .note{color:#555;font-size:.9em}code{background:#eef2f6;padding:0 3px;border-radius:3px}
 """
 
@@ -74,6 +75,7 @@ class ReportContext:
     comparison: Sequence[Mapping[str, Any]] = ()
     histories: Mapping[str, Sequence[Any]] | None = None
     export_check_m: float | None = None
+    export_tolerance_m: float | None = None
     export_error: str | None = None
     notes: Sequence[str] = ()
 
@@ -100,6 +102,8 @@ def render_report(
     given. Returns the page (UTF-8 text).
     """
     data = _result_json(result)
+    if problem is None and not isinstance(result, Mapping):
+        problem = getattr(result, "problem", None)
     ctx = _derive_context(result, data, problem, robot, plan, export_check)
     if context is not None:
         ctx = _merge(ctx, context)
@@ -159,6 +163,11 @@ def _derive_context(
         errors = _errors_from_json(data)
     if robot is None and problem is not None:
         robot = getattr(problem, "model", None)
+        if robot is None:
+            try:
+                robot = problem.apply(np.asarray(problem.x0, dtype=float))  # the nominal robot
+            except Exception:
+                robot = None
     robot_info = _robot_info(robot) if robot is not None else None
     plan_points = plan_layers = val_points = None
     plan_info: dict[str, Any] | None = None
@@ -166,10 +175,15 @@ def _derive_context(
         plan_points, plan_layers, val_points, plan_info = _plan_info(plan)
     check_m: float | None = None
     check_err: str | None = None
-    if export_check and not isinstance(result, Mapping):
+    check_tol: float | None = None
+    if export_check and not isinstance(result, Mapping) and problem is not None:
         try:
-            export = importlib.import_module("kinecal.calib.export")
-            check_m = float(export.check(result))
+            model = result.corrected_model
+            xml = export.corrected_urdf(model)
+            chk = export.check(
+                xml, model, np.asarray(problem.measurements.q), np.asarray(result.marker_offsets)
+            )
+            check_m, check_tol = float(chk.max_deviation_m), float(chk.tolerance_m)
         except Exception as exc:  # reported on the page, never hidden
             check_err = f"{type(exc).__name__}: {exc}"
     hist = data.get("history")
@@ -184,6 +198,7 @@ def _derive_context(
         pose_ids=pose_ids,
         histories=histories,
         export_check_m=check_m,
+        export_tolerance_m=check_tol,
         export_error=check_err,
     )
 
@@ -197,10 +212,23 @@ def _point_errors(problem: Any, x: np.ndarray, ms: Any) -> np.ndarray:
 
 
 def _errors_from_json(data: Mapping[str, Any]) -> dict[str, tuple[Any, Any]]:
-    """Per-pose errors from the stored JSON, when the result keeps them (``residuals``)."""
+    """Per-pose errors from the stored JSON: ``pose_residuals`` (after the solve, training set)
+    of ``CalibrationResult.to_json()``, or a ``residuals`` block with before/after per set."""
     out: dict[str, tuple[Any, Any]] = {}
     res = data.get("residuals")
     if not isinstance(res, Mapping):
+        poses = data.get("pose_residuals")
+        if isinstance(poses, Sequence) and poses:
+            try:
+                rows = [
+                    [[np.nan if c is None else float(c) for c in m] for m in p["residual_mm"]]
+                    for p in poses
+                ]
+                after = _vectors_mm(rows)
+            except (KeyError, TypeError, ValueError):
+                after = None
+            if after is not None:
+                out["train"] = (None, after)
         return out
     for key in ("train", "validation"):
         block = res.get(key)
@@ -451,10 +479,13 @@ class _Page:
         n_train = _get(s, "train", "n_poses") or _get(self.d, "measurements", "n_poses")
         n_val = _get(s, "validation", "n_poses")
         errs = self.c.errors
-        if n_train is None and "train" in errs:
-            n_train = len(np.asarray(errs["train"][0]))
-        if n_val is None and "validation" in errs:
-            n_val = len(np.asarray(errs["validation"][0]))
+        for key in ("train", "validation"):
+            pair = errs.get(key)
+            arr = None if pair is None else (pair[0] if pair[0] is not None else pair[1])
+            if arr is not None and key == "train" and n_train is None:
+                n_train = len(np.asarray(arr))
+            if arr is not None and key == "validation" and n_val is None:
+                n_val = len(np.asarray(arr))
         if not p and n_train is None:
             return ""
         items = []
@@ -515,6 +546,12 @@ class _Page:
                     + "</tr>"
                 )
         out.append("</table>")
+        noise = self.d.get("noise")
+        if isinstance(noise, Mapping) and noise.get("sigma_mm") is not None:
+            out.append(
+                f"<p class='note'>measurement noise σ = {_f(noise['sigma_mm'], 5)} mm per axis "
+                f"({_e(noise.get('source', ''))})</p>"
+            )
         truth = s.get("validation_truth") or s.get("truth")
         if isinstance(truth, Mapping):
             out.append(
@@ -548,7 +585,14 @@ class _Page:
                 std = _param(p, "stddev", scale)
             if std is None:
                 std = _param(p, "sigma", scale)
-            if ident is False:
+            if ident is not False and p.get("estimated") is False:
+                row = (
+                    f"<tr class='unid'><td class='l'>{_e(p.get('name'))}</td>"
+                    f"<td class='l'>{_e(p.get('group', ''))}</td><td class='l'>{unit}</td>"
+                    f"<td>{_f(nominal)}</td><td colspan='3' class='l'>fixed at nominal "
+                    f"(by the error-model options)</td><td class='l'>yes</td></tr>"
+                )
+            elif ident is False:
                 row = (
                     f"<tr class='unid'><td class='l'>{_e(p.get('name'))}</td>"
                     f"<td class='l'>{_e(p.get('group', ''))}</td><td class='l'>{unit}</td>"
@@ -612,17 +656,23 @@ class _Page:
     def _export(self) -> str:
         out = ["<h2 id='export'>Export check</h2>"]
         dev = self.c.export_check_m
+        tol = self.c.export_tolerance_m
         if dev is None:
             dev_mm = _get(self.d, "export", "max_deviation_mm")
             if dev_mm is not None:
                 dev = float(dev_mm) * 1e-3
+                tol_mm = _get(self.d, "export", "tolerance_mm")
+                tol = None if tol_mm is None else float(tol_mm) * 1e-3
         if dev is not None:
-            ok = dev <= 1e-6
+            tol = 1e-9 if tol is None else tol
+            ok = dev <= tol
             out.append(
-                f"<p>corrected URDF reloaded in Pinocchio: max deviation of the predicted marker "
-                f"positions <b id='export-check'>{_f(dev * 1e3, 6)} mm</b> "
+                f"<p>corrected URDF written and reloaded with Pinocchio's URDF parser: max "
+                f"deviation of the predicted marker positions from the identified model on the "
+                f"training poses <b id='export-check'>{_f(dev * 1e3, 6)} mm</b> "
                 f"<span class='badge {'ok' if ok else 'bad'}'>{'pass' if ok else 'FAIL'}"
-                "</span> (limit 0.001 mm)</p>"
+                f"</span> (tolerance {_f(tol * 1e3, 6)} mm). This checks the written file, not "
+                "the accuracy: see the validation statistics for that.</p>"
             )
         elif self.c.export_error:
             out.append(f"<p><span class='badge bad'>not run</span> {_e(self.c.export_error)}</p>")
@@ -668,7 +718,7 @@ class _Page:
             )
         for key, label in (("train", "training"), ("validation", "validation")):
             pair = self.c.errors.get(key)
-            if pair is None or pair[0] is None:
+            if pair is None or (pair[0] is None and pair[1] is None):
                 continue
             figs.append(
                 (
@@ -750,7 +800,12 @@ def _outlier_items(flags: Any, pose_ids: Sequence[str] | None) -> list[str]:
         return items
     for i, f in enumerate(flags):
         if isinstance(f, Mapping):
-            items.append(", ".join(f"{k} {v}" for k, v in f.items()))
+            parts = [f"pose {f.get('pose_id', i)}"]
+            if f.get("marker") is not None:
+                parts.append(f"marker {f['marker']}")
+            if f.get("error_mm") is not None:
+                parts.append(f"error {_f(f['error_mm'])} mm")
+            items.append(", ".join(parts))
         elif isinstance(f, bool):
             if f:
                 items.append(f"pose {pose_ids[i] if pose_ids and i < len(pose_ids) else i}")
