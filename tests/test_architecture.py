@@ -55,7 +55,7 @@ def test_core_imports_no_web_store_or_jobs() -> None:
     found = []
     for f in files:
         rel = f.relative_to(CORE.parent.parent).with_suffix("")
-        package = ".".join(rel.parts[:-1]) if rel.name != "__init__" else ".".join(rel.parts[:-1])
+        package = ".".join(rel.parts[:-1])  # a module and an __init__ alike
         found += [f"{f.relative_to(CORE)}: {n}" for n in offenders(f.read_text(), package)]
     assert found == []
 

@@ -61,7 +61,13 @@ def test_urdf_fk_equals_dh_product_1000_configs(convention: str) -> None:
 def test_prismatic_joint_adds_to_d(convention: str) -> None:
     data = table_dict(convention=convention)
     data["joints"][2] = {
-        "theta": 10, "d": 50, "a": 100, "alpha": 30, "type": "prismatic", "lower": 0, "upper": 300
+        "theta": 10,
+        "d": 50,
+        "a": 100,
+        "alpha": 30,
+        "type": "prismatic",
+        "lower": 0,
+        "upper": 300,
     }
     table = DHTable.from_dict(data)
     model = RobotModel.from_dh(table)

@@ -32,7 +32,9 @@ def test_joint_placement_correction_roundtrip_ur5() -> None:
     bad = check(m.urdf, c, q, np.array(list(markers.values())))
     assert not bad.passed and bad.max_deviation_m > 1e-4
     # everything else kept: names, limits, mesh paths
-    orig = yourdfpy.URDF.load(io.BytesIO(m.urdf.encode()), load_meshes=False, build_scene_graph=False)
+    orig = yourdfpy.URDF.load(
+        io.BytesIO(m.urdf.encode()), load_meshes=False, build_scene_graph=False
+    )
     new = yourdfpy.URDF.load(io.BytesIO(xml.encode()), load_meshes=False, build_scene_graph=False)
     assert set(new.link_map) == set(orig.link_map) | {"smr1", "smr2"}
     for name, j in orig.joint_map.items():

@@ -146,9 +146,9 @@ def test_oversized_input_is_refused(tmp_path) -> None:
         RobotModel.from_urdf(f)
 
 
-@pytest.mark.parametrize("xml", ["not xml at all <", "<robot", "{\"json\": true}<"])
+@pytest.mark.parametrize("xml", ["not xml at all <", "<robot", '{"json": true}<'])
 def test_not_xml(xml: str) -> None:
-    with pytest.raises(InvalidInput, match="well-formed|root element"):
+    with pytest.raises(InvalidInput, match=r"well-formed|root element"):
         RobotModel.from_urdf(xml)
 
 

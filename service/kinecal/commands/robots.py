@@ -62,7 +62,9 @@ def cmd_show(args: argparse.Namespace) -> int:
     lin = 1000.0 if args.length_unit == "mm" else 1.0
     print(f"robot      {model.name}")
     print(f"chain      {model.base_frame} -> {model.tool_frame}  ({model.n_dof} DOF)")
-    print(f"joints     (limits in {args.angle_unit} for revolute, {args.length_unit} for prismatic)")
+    print(
+        f"joints     (limits in {args.angle_unit} for revolute, {args.length_unit} for prismatic)"
+    )
     for j in model.joints:
         scale = ang if j.kind == "revolute" else lin
         kind = "continuous" if j.continuous else j.kind
