@@ -1,0 +1,237 @@
+"""``kinecal plan``: a sampling plan (joint configurations to command) for a robot.
+
+    kinecal plan --robot space-manipulator --strategy fibonacci --points 45 --layers 4 \\
+        --r-min 270 --r-max 850 --length-unit mm --angle-unit deg --attenuation 0.7 \\
+        --validation 10 --seed 0 --out plan.csv
+
+The output format follows the extension of ``--out``: ``.csv`` (``pose_id,<joint names>``, what
+a robot program reads; unreachable poses left out) or ``.json`` (everything: poses, targets,
+predictions, summary). Without ``--out`` the JSON goes to stdout. A summary (reachability per
+layer and per hemisphere, condition number and O1) is printed on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..calib.errors import InvalidInput
+from ..calib.ik import IKOptions
+from ..calib.sampling import (
+    AXIS_CANDIDATES,
+    CENTRES,
+    CRITERIA,
+    POLICIES,
+    ROUNDINGS,
+    STRATEGIES,
+    VALIDATION_STRATEGIES,
+    PlanOptions,
+    SamplingPlan,
+    build_plan,
+)
+from ..calib.units import angle_scale, length_scale
+from .robots import resolve_robot
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="sampling plan: joint configurations to measure (layered Fibonacci, random, optimal)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--robot", required=True, help="bundled robot name, .urdf or DH table file")
+    p.add_argument("--strategy", choices=STRATEGIES, default="fibonacci")
+    p.add_argument("--points", type=int, default=45, help="training poses N (default 45)")
+    p.add_argument("--layers", type=int, default=4, help="radial layers m (default 4)")
+    p.add_argument(
+        "--r-min", type=float, default=None, help="inner radius in --length-unit (default 270 mm)"
+    )
+    p.add_argument(
+        "--r-max", type=float, default=None, help="outer radius in --length-unit (default 850 mm)"
+    )
+    p.add_argument(
+        "--length-unit",
+        choices=("mm", "m"),
+        required=True,
+        help="unit of radii, centre, markers and positions (required)",
+    )
+    p.add_argument(
+        "--angle-unit",
+        choices=("deg", "rad"),
+        required=True,
+        help="unit of the joint values written (required)",
+    )
+    p.add_argument("--attenuation", type=float, default=0.7, help="α of eq 18 (default 0.7)")
+    p.add_argument("--rounding", choices=ROUNDINGS, default="paper")
+    p.add_argument("--validation", type=int, default=10, help="validation poses (default 10)")
+    p.add_argument("--validation-strategy", choices=VALIDATION_STRATEGIES, default="random")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--centre",
+        default=None,
+        help=f"hemisphere/shell centre: {' | '.join(CENTRES)} | x,y,z in --length-unit"
+        " (default: automatic)",
+    )
+    p.add_argument(
+        "--axis",
+        default=None,
+        help="hemisphere axis: "
+        + " | ".join(n for n, _ in AXIS_CANDIDATES)
+        + " | x,y,z (default: automatic)",
+    )
+    p.add_argument(
+        "--unreachable",
+        choices=POLICIES,
+        default="nearest",
+        help="policy for unreachable Fibonacci targets (default nearest)",
+    )
+    p.add_argument(
+        "--shell",
+        action="store_true",
+        help="keep random/candidate poses within r-min..r-max of the centre",
+    )
+    p.add_argument("--candidates", type=int, default=1000, help="pool size for 'optimal'")
+    p.add_argument(
+        "--criterion",
+        choices=CRITERIA,
+        default="condition",
+        help="optimal: o1 (D-optimal) or condition (D-optimal, then lower κ)",
+    )
+    p.add_argument(
+        "--error-model",
+        choices=("dh", "joint-placement"),
+        default=None,
+        help="error model of the identifiability figures (default: dh for DH robots)",
+    )
+    p.add_argument(
+        "--frame",
+        choices=("base", "tracker"),
+        default="base",
+        help="measurement frame; tracker = registration identified too",
+    )
+    p.add_argument(
+        "--marker",
+        action="append",
+        default=None,
+        metavar="X,Y,Z",
+        help="marker offset in the tool frame, --length-unit; repeat for several "
+        "(default: the tool origin)",
+    )
+    p.add_argument("--ik-restarts", type=int, default=8)
+    p.add_argument("--out", type=Path, default=None, help="plan.csv or plan.json")
+    p.set_defaults(handler=cmd_plan)
+
+
+def _triple(text: str, scale: float, what: str) -> tuple[float, float, float]:
+    parts = text.replace(" ", "").split(",")
+    try:
+        vals = [float(v) * scale for v in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 3:
+        raise InvalidInput(
+            f"{what} must be three comma-separated numbers, got {text!r}", loc=[what]
+        )
+    return (vals[0], vals[1], vals[2])
+
+
+def options_from_args(args: argparse.Namespace) -> PlanOptions:
+    """The :class:`PlanOptions` (SI) of the command-line arguments."""
+    ls = length_scale(args.length_unit)
+    angle_scale(args.angle_unit)
+    r_min = 0.270 if args.r_min is None else args.r_min * ls
+    r_max = 0.850 if args.r_max is None else args.r_max * ls
+    centre: tuple[float, float, float] | str | None = None
+    if args.centre is not None:
+        centre = args.centre if args.centre in CENTRES else _triple(args.centre, ls, "centre")
+    axis = None
+    if args.axis is not None:
+        named = dict(AXIS_CANDIDATES)
+        axis = named[args.axis] if args.axis in named else _triple(args.axis, 1.0, "axis")
+    markers = (
+        ((0.0, 0.0, 0.0),)
+        if not args.marker
+        else tuple(_triple(m, ls, "marker") for m in args.marker)
+    )
+    return PlanOptions(
+        strategy=args.strategy,
+        points=args.points,
+        layers=args.layers,
+        r_min=r_min,
+        r_max=r_max,
+        attenuation=args.attenuation,
+        rounding=args.rounding,
+        validation=args.validation,
+        validation_strategy=args.validation_strategy,
+        centre=centre,
+        axis=axis,
+        unreachable=args.unreachable,
+        shell=args.shell,
+        candidates=args.candidates,
+        criterion=args.criterion,
+        error_model=args.error_model,
+        frame=args.frame,
+        markers=markers,
+        seed=args.seed,
+        ik=IKOptions(restarts=args.ik_restarts),
+    )
+
+
+def summary_lines(plan: SamplingPlan, length_unit: str) -> list[str]:
+    """Human-readable summary of a plan (lengths in ``length_unit``)."""
+    ls = length_scale(length_unit)
+    s = plan.summary
+    out = [
+        f"plan for {plan.robot}: strategy {s.strategy}, {s.train} train + {s.validation} "
+        f"validation poses reachable ({s.reachable} of {len(plan.poses)} planned)"
+    ]
+    if s.hemisphere is not None:
+        cen = ", ".join(f"{v / ls:.4g}" for v in s.hemisphere.centre)
+        ax = ", ".join(f"{v:.3g}" for v in s.hemisphere.axis)
+        out.append(
+            f"hemisphere {s.hemisphere.label} ({s.hemisphere.source}): centre ({cen}) "
+            f"{length_unit}, axis ({ax})"
+        )
+    for h in s.survey:
+        out.append(f"  {h.label:<14} {h.reachable:>4} / {h.total} targets reachable")
+    for c in s.layers:
+        out.append(
+            f"  layer {c.layer}: r = {c.radius / ls:.4g} {length_unit}, allocated "
+            f"{c.allocated}, reachable {c.reachable}, replaced {c.replaced}, "
+            f"dropped {c.dropped}"
+        )
+    if s.identifiability is not None:
+        i = s.identifiability
+        out.append(
+            f"identifiability ({i.error_model}, frame {i.frame}, {i.markers} marker(s)):"
+            f" rank {i.rank}/{i.n_parameters}, condition number "
+            f"{i.condition_number:.4g}, O1 {i.o1:.4g}"
+        )
+    out.extend(f"note: {n}" for n in s.notes)
+    if s.unreachable:
+        out.append(f"unreachable (not commanded): {', '.join(s.unreachable)}")
+    return out
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    options = options_from_args(args)
+    if args.out is not None and args.out.suffix.lower() not in (".csv", ".json"):
+        raise InvalidInput(f"--out must end in .csv or .json, got {args.out.name!r}", loc=["out"])
+    model = resolve_robot(args.robot)
+    plan = build_plan(model, options)
+    for line in summary_lines(plan, args.length_unit):
+        print(line, file=sys.stderr)
+    if args.out is None:
+        json.dump(plan.to_json(args.angle_unit, args.length_unit), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    if args.out.suffix.lower() == ".csv":
+        text = plan.to_csv(args.angle_unit, length_unit=args.length_unit)
+    else:
+        text = json.dumps(plan.to_json(args.angle_unit, args.length_unit), indent=2) + "\n"
+    args.out.write_text(text, encoding="utf-8")
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
