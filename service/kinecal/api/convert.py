@@ -1,0 +1,147 @@
+"""Converters between API schemas and the core / store (units to SI at the boundary)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from ..calib.errors import CalibError
+from ..store.models import JobRow, MeasurementRow, RobotRow
+from .schemas import (
+    JobError,
+    JobProgress,
+    JobPublic,
+    MeasurementPublic,
+    RobotJointPublic,
+    RobotPublic,
+)
+
+if TYPE_CHECKING:
+    from ..calib.model import RobotModel
+
+T = TypeVar("T")
+
+
+def prefix_locs(exc: CalibError, prefix: Sequence[str | int]) -> CalibError:
+    """``exc`` with ``prefix`` put in front of every error ``loc`` (e.g. ``["body", "dh"]``)."""
+    items = []
+    for item in exc.errors or ({"loc": [], "msg": exc.message},):
+        loc = list(item.get("loc", []))
+        if loc[: len(prefix)] != list(prefix):
+            loc = [*prefix, *loc]
+        items.append({**item, "loc": loc})
+    exc.errors = tuple(items)
+    return exc
+
+
+@contextmanager
+def located(*prefix: str | int) -> Iterator[None]:
+    """Re-raise any ``CalibError`` from the block with ``prefix`` on its error locations."""
+    try:
+        yield
+    except CalibError as exc:
+        raise prefix_locs(exc, prefix) from None
+
+
+def call_located(prefix: Sequence[str | int], fn: Callable[..., T], *args: Any, **kw: Any) -> T:
+    with located(*prefix):
+        return fn(*args, **kw)
+
+
+def _limit(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def robot_public(
+    robot_id: str,
+    model: RobotModel,
+    *,
+    source: str,
+    row: RobotRow | None = None,
+    description: str = "",
+) -> RobotPublic:
+    joints = [
+        RobotJointPublic(
+            name=j.name,
+            type=j.kind,
+            lower=_limit(j.lower),
+            upper=_limit(j.upper),
+            unit="rad" if j.kind == "revolute" else "m",
+        )
+        for j in model.joints
+    ]
+    dh: dict[str, Any] | None = None
+    if row is not None and row.dh is not None:
+        dh = dict(row.dh)
+    elif model.dh is not None:
+        dh = model.dh.to_dict(length_unit="mm", angle_unit="deg")
+    return RobotPublic(
+        id=robot_id,
+        name=row.name if row is not None else model.name,
+        source=source,  # type: ignore[arg-type]
+        description=description,
+        sha256=row.sha256 if row is not None else None,
+        base_frame=model.base_frame,
+        tool_frame=model.tool_frame,
+        n_dof=model.n_dof,
+        joints=joints,
+        dh=dh,
+        warnings=list(model.warnings),
+        created_at=row.created_at if row is not None else None,
+        urdf_url=f"/v1/robots/{robot_id}/urdf",
+    )
+
+
+def measurement_public(row: MeasurementRow, *, with_data: bool = False) -> MeasurementPublic:
+    data = row.data
+    return MeasurementPublic(
+        id=row.id,
+        robot_id=row.robot_id,
+        sha256=row.sha256,
+        n_poses=row.n_poses,
+        n_markers=row.n_markers,
+        frame=row.frame,  # type: ignore[arg-type]
+        markers=list(data.get("markers") or []),
+        joint_names=list(data.get("joint_names") or []),
+        warnings=list(row.warnings or []),
+        created_at=row.created_at,
+        data=data if with_data else None,
+    )
+
+
+def job_links(job_id: str) -> dict[str, str]:
+    base = f"/v1/jobs/{job_id}"
+    return {
+        "self": base,
+        "cancel": f"{base}/cancel",
+        "urdf": f"{base}/urdf",
+        "dh": f"{base}/dh",
+    }
+
+
+def job_public(row: JobRow, *, with_result: bool = True) -> JobPublic:
+    error = JobError(**row.error) if row.error else None
+    return JobPublic(
+        id=row.id,
+        status=row.status,  # type: ignore[arg-type]
+        robot_id=row.robot_id,
+        measurement_id=row.measurement_id,
+        validation_measurement_id=row.validation_measurement_id,
+        method=row.method,
+        error_model=row.error_model,
+        options=dict(row.options or {}),
+        seed=row.seed,
+        time_limit_s=row.time_limit_s,
+        attempts=row.attempts,
+        cancel_requested=bool(row.cancel_requested),
+        progress=JobProgress(phase=row.phase, iteration=row.iteration, cost=row.cost),
+        created_at=row.created_at,
+        started_at=row.started_at,
+        finished_at=row.finished_at,
+        updated_at=row.updated_at,
+        error=error,
+        result=row.result if with_result else None,
+        links=job_links(row.id),
+    )

@@ -1,0 +1,214 @@
+"""Calibration jobs: submit (202 + Location), list, get, cancel, corrected URDF and DH table.
+
+A job is validated completely before it is queued (robot, measurement sets and their robot,
+method and options, error model, and the problem itself: too few poses for the identifiable
+parameters is a 422 that says how many are needed), then written ``queued`` and handed to the
+runner by id. Routes never run a job.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query
+from fastapi.responses import JSONResponse, Response
+
+from ...calib.errors import InvalidInput, UnknownMethod, UnknownRobot
+from ...jobs.pipeline import (
+    JobSpec,
+    RobotNotFound,
+    build,
+    default_error_model,
+    load_robot,
+)
+from ...store import JobRepository, JobRow, MeasurementRepository
+from ...store.repositories import new_id
+from ..convert import job_public, located
+from ..deps import DatabaseDep, RunnerDep, SettingsDep
+from ..errors import ApiError, conflict, not_found
+from ..schemas import JobCreate, JobList, JobPublic, JobStatus
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+
+def _job_or_404(db: DatabaseDep, job_id: str) -> JobRow:
+    with db.session() as session:
+        row = JobRepository(session).get(job_id)
+    if row is None:
+        raise not_found("job", job_id)
+    return row
+
+
+@router.post(
+    "",
+    response_model=JobPublic,
+    status_code=202,
+    responses={404: {}, 422: {}},
+)
+def create_job(
+    body: JobCreate, db: DatabaseDep, runner: RunnerDep, settings: SettingsDep
+) -> JSONResponse:
+    """Submit a calibration job; 202 with ``Location: /v1/jobs/{id}``. Poll the job until its
+    status is ``succeeded``, ``failed`` or ``canceled``."""
+    from ...calib.identify import method_names, options_from_dict
+
+    with db.session() as session:
+        try:
+            model = load_robot(session, body.robot_id)
+        except (RobotNotFound, UnknownRobot):
+            raise not_found("robot", body.robot_id, loc=["body", "robot_id"]) from None
+        repo = MeasurementRepository(session)
+        for field in ("measurement_id", "validation_measurement_id"):
+            ident = getattr(body, field)
+            if ident is None:
+                continue
+            ms_row = repo.get(ident)
+            if ms_row is None:
+                raise not_found("measurement set", ident, loc=["body", field])
+            if ms_row.robot_id != body.robot_id:
+                raise InvalidInput(
+                    f"measurement set {ident!r} belongs to robot {ms_row.robot_id!r}, not to "
+                    f"{body.robot_id!r}",
+                    loc=["body", field],
+                )
+    error_model = body.error_model or default_error_model(model)
+    if error_model == "dh" and getattr(model, "dh", None) is None:
+        raise InvalidInput(
+            f"robot {body.robot_id!r} has no DH table: use error_model 'joint-placement'",
+            loc=["body", "error_model"],
+        )
+    if body.method not in method_names():
+        raise UnknownMethod(
+            f"unknown method {body.method!r}; expected one of {method_names()}",
+            loc=["body", "method"],
+        )
+    with located("body", "options"):
+        options_from_dict(body.method, body.options)
+    time_limit = min(body.time_limit_s or settings.job_time_limit_s, settings.job_time_limit_s)
+    spec = JobSpec(
+        job_id="",
+        robot_id=body.robot_id,
+        measurement_id=body.measurement_id,
+        validation_measurement_id=body.validation_measurement_id,
+        method=body.method,
+        error_model=error_model,
+        options=dict(body.options),
+        seed=body.seed,
+        time_limit_s=time_limit,
+    )
+    with db.session() as session, located("body"):
+        build(session, spec)  # the problem must be buildable (identifiable, consistent)
+    row = JobRow(
+        id=new_id("job"),
+        robot_id=body.robot_id,
+        measurement_id=body.measurement_id,
+        validation_measurement_id=body.validation_measurement_id,
+        method=body.method,
+        error_model=error_model,
+        options=dict(body.options),
+        seed=body.seed,
+        time_limit_s=time_limit,
+        status="queued",
+        cancel_requested=False,
+        attempts=0,
+    )
+    with db.session() as session:
+        JobRepository(session).add(row)
+    runner.submit(row.id)
+    return JSONResponse(
+        job_public(row).model_dump(mode="json"),
+        status_code=202,
+        headers={"Location": f"/v1/jobs/{row.id}"},
+    )
+
+
+@router.get("", response_model=JobList)
+def list_jobs(
+    db: DatabaseDep,
+    settings: SettingsDep,
+    status: Annotated[list[JobStatus] | None, Query(description="Repeatable.")] = None,
+    robot_id: Annotated[str | None, Query()] = None,
+    limit: Annotated[int, Query(ge=1)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> JobList:
+    """Jobs, newest first, filtered by status (repeatable) and robot; without results."""
+    limit = min(limit, settings.max_page_size)
+    with db.session() as session:
+        rows, total = JobRepository(session).list(
+            status=status, robot_id=robot_id, limit=limit, offset=offset
+        )
+    return JobList(
+        items=[job_public(r, with_result=False) for r in rows],
+        total=total,
+        limit=limit,
+        offset=offset,
+    )
+
+
+@router.get("/{job_id}", response_model=JobPublic, responses={404: {}})
+def get_job(job_id: str, db: DatabaseDep) -> JobPublic:
+    """Status, progress (phase, iteration, cost), timestamps, error, and the result JSON."""
+    return job_public(_job_or_404(db, job_id))
+
+
+@router.post(
+    "/{job_id}/cancel",
+    response_model=JobPublic,
+    status_code=202,
+    responses={404: {}, 409: {"description": "The job already ended."}},
+)
+def cancel_job(job_id: str, db: DatabaseDep, runner: RunnerDep) -> JSONResponse:
+    """Cancel a queued job (at once) or a running one (it stops at its next iteration)."""
+    with db.session() as session:
+        repo = JobRepository(session)
+        before = repo.get(job_id)
+        if before is None:
+            raise not_found("job", job_id)
+        if before.status in ("succeeded", "failed", "canceled"):
+            raise conflict(f"job {job_id!r} already ended ({before.status}); nothing to cancel")
+        repo.request_cancel(job_id)
+    runner.cancel(job_id)
+    row = _job_or_404(db, job_id)
+    return JSONResponse(job_public(row).model_dump(mode="json"), status_code=202)
+
+
+def _succeeded(db: DatabaseDep, job_id: str) -> JobRow:
+    row = _job_or_404(db, job_id)
+    if row.status != "succeeded":
+        raise conflict(
+            f"job {job_id!r} is {row.status}; its outputs exist once it has succeeded",
+            loc=["path", "job_id"],
+        )
+    return row
+
+
+@router.get(
+    "/{job_id}/urdf",
+    response_class=Response,
+    responses={200: {"content": {"application/xml": {}}}, 404: {}, 409: {}},
+)
+def get_job_urdf(job_id: str, db: DatabaseDep) -> Response:
+    """The corrected URDF: the input URDF with corrected joint origins (names, limits,
+    inertias, visuals, meshes kept) and the calibrated marker frames; 409 unless succeeded."""
+    row = _succeeded(db, job_id)
+    return Response(
+        row.corrected_urdf or "",
+        media_type="application/xml",
+        headers={"Content-Disposition": f'attachment; filename="{job_id}.urdf"'},
+    )
+
+
+@router.get("/{job_id}/dh", response_model=dict[str, Any], responses={404: {}, 409: {}})
+def get_job_dh(job_id: str, db: DatabaseDep) -> dict[str, Any]:
+    """The corrected DH table (issue 2 schema, units inside) of a DH robot calibrated with the
+    ``dh`` error model; 409 unless succeeded, 404 when the job has no DH table."""
+    row = _succeeded(db, job_id)
+    if row.corrected_dh is None:
+        raise ApiError(
+            404,
+            f"job {job_id!r} has no DH table: the robot has none or the error model was "
+            f"{row.error_model!r} (use GET /v1/jobs/{job_id}/urdf)",
+            code="not-found",
+            loc=["path", "job_id"],
+        )
+    return dict(row.corrected_dh)

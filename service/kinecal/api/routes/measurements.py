@@ -1,0 +1,313 @@
+"""Measurement sets: JSON or CSV upload (units given, never guessed), content-addressed."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+from pydantic import ValidationError
+
+from ...calib.errors import CalibError, InvalidInput, UnitError, UnknownRobot
+from ...calib.units import angle_scale, length_scale
+from ...jobs.pipeline import RobotNotFound, load_robot
+from ...store import Database, MeasurementRepository, MeasurementRow
+from ..convert import measurement_public
+from ..deps import DatabaseDep
+from ..errors import ApiError, not_found
+from ..schemas import AngleUnit, Frame, LengthUnit, MeasurementCreate, MeasurementPublic
+
+if TYPE_CHECKING:
+    from ...calib.measurements import MeasurementSet
+    from ...calib.model import RobotModel
+
+router = APIRouter(tags=["measurements"])
+
+CSV_EXAMPLE = (
+    "pose_id,joint_1,joint_2,joint_3,joint_4,joint_5,joint_6,x,y,z,sigma_mm\n"
+    "p1,0,10,20,30,40,50,412.5,-80.25,-300.125,0.01\n"
+)
+
+
+def _pose_loc(exc: CalibError, markers: list[str]) -> CalibError:
+    """Map the core's locations (``["q", i, joint]``, ``["points", i, marker, axis]``, ...) to
+    the request body's (``["body", "poses", i, "q", j]``, ...)."""
+    items = []
+    for item in exc.errors or ({"loc": [], "msg": exc.message},):
+        loc = list(item.get("loc", []))
+        head = loc[0] if loc else None
+        if head in ("q", "points", "sigma", "pose_ids") and len(loc) >= 2:
+            field = {"q": "q", "points": "points", "sigma": "sigma_mm", "pose_ids": "id"}[head]
+            rest = loc[2:]
+            if head == "points" and rest and rest[0] in markers:
+                rest = [markers.index(rest[0]), *rest[1:]]
+            if head in ("sigma", "pose_ids"):
+                rest = []
+            new = ["body", "poses", loc[1], field, *rest]
+        else:
+            new = ["body", *loc]
+        items.append({**item, "loc": new})
+    exc.errors = tuple(items)
+    return exc
+
+
+def measurements_from_json(model: RobotModel, body: MeasurementCreate) -> MeasurementSet:
+    """Validate a JSON upload against ``model`` and convert it to an SI ``MeasurementSet``."""
+    from ...calib.measurements import MeasurementSet
+
+    robot_names = list(model.joint_names)
+    names = list(body.joint_names) if body.joint_names is not None else robot_names
+    if body.joint_names is not None:
+        for j, name in enumerate(names):
+            if name not in robot_names:
+                raise InvalidInput(
+                    f"unknown joint name {name!r}; robot {model.name!r} has {robot_names}",
+                    loc=["body", "joint_names", j],
+                )
+        if len(set(names)) != len(names):
+            raise InvalidInput("duplicate joint names", loc=["body", "joint_names"])
+        missing = [n for n in robot_names if n not in names]
+        if missing:
+            raise InvalidInput(
+                f"joint_names lacks the robot's joints {missing}", loc=["body", "joint_names"]
+            )
+    n = len(names)
+    k = len(body.markers)
+    kinds = dict(zip(robot_names, model.kinds, strict=True))
+    a_scale = angle_scale(body.angle_unit, loc=["body", "angle_unit"])
+    l_scale = length_scale(body.length_unit, loc=["body", "length_unit"])
+    column_scale = np.array([a_scale if kinds[nm] == "revolute" else l_scale for nm in names])
+    has_sigma = [p.sigma_mm is not None for p in body.poses]
+    if any(has_sigma) and not all(has_sigma):
+        i = has_sigma.index(False)
+        raise InvalidInput(
+            f"sigma_mm is given for some poses but not for pose {body.poses[i].id!r}: give it "
+            "for every pose or for none",
+            loc=["body", "poses", i, "sigma_mm"],
+        )
+    m = len(body.poses)
+    q = np.empty((m, n))
+    points = np.full((m, k, 3), np.nan)
+    for i, pose in enumerate(body.poses):
+        if len(pose.q) != n:
+            raise InvalidInput(
+                f"pose {pose.id!r} has {len(pose.q)} joint values; robot {model.name!r} has "
+                f"{n} joints {names}",
+                loc=["body", "poses", i, "q"],
+            )
+        if len(pose.points) != k:
+            raise InvalidInput(
+                f"pose {pose.id!r} has {len(pose.points)} points for {k} marker(s) {body.markers}",
+                loc=["body", "poses", i, "points"],
+            )
+        q[i] = np.asarray(pose.q) * column_scale
+        for j, p in enumerate(pose.points):
+            if p is not None:
+                points[i, j] = np.asarray(p) * l_scale
+    order = [names.index(nm) for nm in robot_names]
+    sigma = (
+        np.array([[float(p.sigma_mm or 0.0) * 1e-3] * k for p in body.poses])
+        if all(has_sigma)
+        else None
+    )
+    try:
+        return MeasurementSet.create(
+            robot_names,
+            q[:, order],
+            points,
+            frame=body.frame,
+            markers=list(body.markers),
+            sigma=sigma,
+            pose_ids=[p.id for p in body.poses],
+        )
+    except CalibError as exc:
+        raise _pose_loc(exc, list(body.markers)) from None
+
+
+def measurements_from_csv(
+    model: RobotModel, text: str, angle_unit: str | None, length_unit: str | None, frame: str | None
+) -> MeasurementSet:
+    from ...calib.measurements import MeasurementSet
+
+    if frame is None:
+        raise InvalidInput(
+            "query parameter 'frame' is required for CSV uploads ('base' or 'tracker')",
+            loc=["query", "frame"],
+        )
+    with _csv_located():
+        return MeasurementSet.from_csv(
+            text,
+            joint_names=model.joint_names,
+            angle_unit=angle_unit,
+            length_unit=length_unit,
+            frame=frame,
+            joint_kinds=model.kinds,
+        )
+
+
+@contextmanager
+def _csv_located() -> Iterator[None]:
+    """Units and frame are query parameters of a CSV upload; lines and columns are the body's."""
+    try:
+        yield
+    except CalibError as exc:
+        items = []
+        for item in exc.errors or ({"loc": [], "msg": exc.message},):
+            loc = list(item.get("loc", []))
+            where = "query" if loc and loc[0] in ("angle_unit", "length_unit", "frame") else "body"
+            items.append({**item, "loc": [where, *loc]})
+        exc.errors = tuple(items)
+        raise
+
+
+def _store(db: Database, robot_id: str, ms: MeasurementSet) -> tuple[MeasurementRow, bool]:
+    sha = ms.sha256()
+    ident = hashlib.sha256(f"{robot_id}\0{sha}".encode()).hexdigest()[:24]
+    row = MeasurementRow(
+        id=f"ms_{ident}",
+        robot_id=robot_id,
+        sha256=sha,
+        frame=ms.frame,
+        n_poses=ms.n_poses,
+        n_markers=ms.n_markers,
+        data=ms.to_dict(),
+        warnings=list(ms.warnings),
+    )
+    with db.session() as session:
+        return MeasurementRepository(session).add(row)
+
+
+def _create(
+    db: Database,
+    robot_id: str,
+    content_type: str,
+    raw: bytes,
+    angle_unit: str | None,
+    length_unit: str | None,
+    frame: str | None,
+) -> JSONResponse:
+    try:
+        with db.session() as session:
+            model = load_robot(session, robot_id)
+    except (RobotNotFound, UnknownRobot):
+        raise not_found("robot", robot_id) from None
+    if content_type in ("application/json", ""):
+        if angle_unit or length_unit or frame:
+            raise InvalidInput(
+                "a JSON upload gives angle_unit, length_unit and frame in the body, not as "
+                "query parameters",
+                loc=["query"],
+            )
+        try:
+            body = MeasurementCreate.model_validate_json(raw)
+        except ValidationError as exc:
+            errors: list[dict[str, Any]] = []
+            for e in exc.errors():
+                item: dict[str, Any] = dict(e)
+                item["loc"] = ("body", *e.get("loc", ()))
+                errors.append(item)
+            raise RequestValidationError(errors) from None
+        ms = measurements_from_json(model, body)
+    elif content_type == "text/csv":
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise InvalidInput(
+                f"the CSV body is not UTF-8 text (byte {exc.start})", loc=["body"]
+            ) from None
+        ms = measurements_from_csv(model, text, angle_unit, length_unit, frame)
+    else:
+        raise ApiError(
+            415,
+            f"unsupported content type {content_type!r}: send application/json or text/csv",
+            code="unsupported-media-type",
+            loc=["header", "content-type"],
+        )
+    row, created = _store(db, robot_id, ms)
+    return JSONResponse(
+        measurement_public(row).model_dump(mode="json"),
+        status_code=201 if created else 200,
+        headers={"Location": f"/v1/measurements/{row.id}"},
+    )
+
+
+@router.post(
+    "/v1/robots/{robot_id}/measurements",
+    response_model=MeasurementPublic,
+    status_code=201,
+    responses={
+        200: {"model": MeasurementPublic, "description": "The same set was uploaded before."},
+        404: {},
+        413: {},
+        415: {},
+        422: {},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": "#/components/schemas/MeasurementCreate"}},
+                "text/csv": {
+                    "schema": {"type": "string"},
+                    "example": CSV_EXAMPLE,
+                },
+            },
+        }
+    },
+)
+async def create_measurement(
+    robot_id: str,
+    request: Request,
+    db: DatabaseDep,
+    angle_unit: Annotated[AngleUnit | None, Query(description="CSV uploads: rad | deg.")] = None,
+    length_unit: Annotated[LengthUnit | None, Query(description="CSV uploads: m | mm.")] = None,
+    frame: Annotated[Frame | None, Query(description="CSV uploads: base | tracker.")] = None,
+) -> JSONResponse:
+    """Upload a measurement set of this robot, as JSON (units in the body) or ``text/csv``
+    (units and frame as query parameters). Immutable; the id derives from the robot and the
+    content hash, so uploading the same set again returns the same id (200)."""
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    raw = await request.body()
+    return await run_in_threadpool(
+        _create, db, robot_id, content_type, raw, angle_unit, length_unit, frame
+    )
+
+
+@router.get(
+    "/v1/measurements/{measurement_id}",
+    response_model=MeasurementPublic,
+    responses={200: {"content": {"text/csv": {}}}, 404: {}},
+)
+def get_measurement(
+    measurement_id: str,
+    db: DatabaseDep,
+    accept: Annotated[str | None, Header()] = None,
+    angle_unit: Annotated[AngleUnit | None, Query(description="CSV: rad | deg.")] = None,
+    length_unit: Annotated[LengthUnit | None, Query(description="CSV: m | mm.")] = None,
+) -> Response:
+    """The measurement set (SI data inside the JSON), or its CSV with ``Accept: text/csv`` in
+    the units given as query parameters."""
+    with db.session() as session:
+        row = MeasurementRepository(session).get(measurement_id)
+        if row is None:
+            raise not_found("measurement set", measurement_id)
+        if accept and "text/csv" in accept:
+            if angle_unit is None or length_unit is None:
+                raise UnitError(
+                    "CSV output needs the angle_unit and length_unit query parameters",
+                    loc=["query", "angle_unit" if angle_unit is None else "length_unit"],
+                )
+            from ...calib.measurements import MeasurementSet
+
+            model = load_robot(session, row.robot_id)
+            text = MeasurementSet.from_dict(row.data).to_csv(
+                length_unit=length_unit, angle_unit=angle_unit, joint_kinds=model.kinds
+            )
+            return Response(text, media_type="text/csv")
+    return JSONResponse(measurement_public(row, with_data=True).model_dump(mode="json"))

@@ -1,0 +1,264 @@
+"""Pydantic request (``*Create``) and response (``*Public``) schemas of the REST API.
+
+These are not domain objects: routes convert them at the boundary (units to SI, names checked
+against the robot) and hand SI arrays to the core. Every field names its unit.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+PositiveFinite = Annotated[float, Field(allow_inf_nan=False, gt=0)]
+Point3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+LengthUnit = Literal["m", "mm"]
+AngleUnit = Literal["rad", "deg"]
+Frame = Literal["base", "tracker"]
+ErrorModelName = Literal["dh", "joint-placement"]
+JobStatus = Literal["queued", "running", "succeeded", "failed", "canceled"]
+Name = Annotated[str, Field(min_length=1, max_length=200)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# --------------------------------------------------------------------------------------- health
+
+
+class HealthPublic(BaseModel):
+    status: Literal["ok", "degraded"]
+    version: str
+    database: dict[str, Any]
+    runner: dict[str, Any]
+    jobs: dict[str, int] = Field(description="Number of jobs per status.")
+
+
+# --------------------------------------------------------------------------------------- robots
+
+
+class RobotCreate(_Strict):
+    """A robot: a URDF (with optional base and tool frames) or a DH table (issue 2 schema)."""
+
+    name: Name
+    urdf: str | None = Field(default=None, description="URDF XML (meshes are not needed).")
+    dh: dict[str, Any] | None = Field(
+        default=None,
+        description="DH table: {convention, length_unit, angle_unit, joints: [...], tool?, "
+        "base?}; units required.",
+    )
+    base_frame: Name | None = Field(default=None, description="URDF link (default: the root).")
+    tool_frame: Name | None = Field(
+        default=None, description="URDF link (default: end of the longest serial chain)."
+    )
+
+    @model_validator(mode="after")
+    def _one_source(self) -> RobotCreate:
+        if (self.urdf is None) == (self.dh is None):
+            raise ValueError("give exactly one of 'urdf' (XML) or 'dh' (a DH table)")
+        if self.dh is not None and (self.base_frame or self.tool_frame):
+            raise ValueError("base_frame / tool_frame apply to URDF robots only")
+        return self
+
+
+class RobotJointPublic(BaseModel):
+    name: str
+    type: Literal["revolute", "prismatic"]
+    lower: float | None = Field(description="Lower limit (unit: `unit`); null if unbounded.")
+    upper: float | None = Field(description="Upper limit (unit: `unit`); null if unbounded.")
+    unit: Literal["rad", "m"]
+
+
+class RobotPublic(BaseModel):
+    id: str = Field(description="Registry name for bundled robots, rb_<hash> for uploads.")
+    name: str
+    source: Literal["bundled", "urdf", "dh"]
+    description: str = ""
+    sha256: str | None = Field(description="Content hash of an uploaded robot.")
+    base_frame: str
+    tool_frame: str
+    n_dof: int
+    joints: list[RobotJointPublic]
+    dh: dict[str, Any] | None = Field(
+        default=None, description="The DH table (units inside) for DH robots."
+    )
+    warnings: list[str]
+    created_at: datetime | None = None
+    urdf_url: str
+
+
+class RobotList(BaseModel):
+    items: list[RobotPublic]
+    total: int
+
+
+# ---------------------------------------------------------------------------------------- plans
+
+
+class PlanCreate(_Strict):
+    """Options of a sampling plan (the sampling issue). Lengths in ``length_unit``, the plan's
+    joint values in ``angle_unit`` (prismatic joints in ``length_unit``)."""
+
+    length_unit: LengthUnit
+    angle_unit: AngleUnit
+    strategy: Literal["fibonacci", "random", "optimal"] = "fibonacci"
+    points: int = Field(default=45, ge=1, le=5000, description="Training poses N.")
+    layers: int = Field(default=4, ge=1, le=50, description="Radial layers m (eq 17).")
+    r_min: PositiveFinite | None = Field(
+        default=None, description="Inner radius (length_unit); default 270 mm."
+    )
+    r_max: PositiveFinite | None = Field(
+        default=None, description="Outer radius (length_unit); default 850 mm."
+    )
+    attenuation: float = Field(default=0.7, gt=0, lt=1, description="α of eq 18.")
+    rounding: Literal["paper", "ceil", "largest-remainder"] = "paper"
+    validation: int = Field(default=10, ge=0, le=5000, description="Validation poses.")
+    validation_strategy: Literal["random", "fibonacci"] = "random"
+    centre: Point3 | Literal["base", "shoulder"] | None = Field(
+        default=None, description="Hemisphere centre (length_unit, base frame) or a name."
+    )
+    axis: Point3 | None = Field(default=None, description="Hemisphere axis (base frame).")
+    unreachable: Literal["drop", "nearest", "fail"] = "nearest"
+    shell: bool = False
+    candidates: int = Field(default=1000, ge=1, le=20000, description="Pool of `optimal`.")
+    criterion: Literal["o1", "condition"] = "o1"
+    error_model: ErrorModelName | None = None
+    frame: Frame = "base"
+    markers: list[Point3] | None = Field(
+        default=None, description="Marker offsets in the tool frame (length_unit)."
+    )
+    marker_names: list[Name] | None = None
+    seed: int = Field(default=0, ge=0, le=2**32 - 1)
+
+
+class PlanPosePublic(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    id: str
+    set: Literal["train", "validation"]
+    q: list[float] = Field(description="Joint values (angle_unit; prismatic: length_unit).")
+    reachable: bool
+
+
+class PlanPublic(BaseModel):
+    id: str
+    robot_id: str
+    angle_unit: AngleUnit
+    length_unit: LengthUnit
+    joint_names: list[str]
+    strategy: str
+    options: dict[str, Any]
+    poses: list[PlanPosePublic]
+    summary: dict[str, Any]
+    created_at: datetime
+
+
+# --------------------------------------------------------------------------------- measurements
+
+
+class MeasurementPoseCreate(_Strict):
+    id: Name
+    q: list[FiniteFloat] = Field(
+        min_length=1, description="Joint values (angle_unit; prismatic: length_unit)."
+    )
+    points: list[Point3 | None] = Field(
+        min_length=1,
+        description="One [x, y, z] per marker (length_unit, in `frame`); null = not seen.",
+    )
+    sigma_mm: PositiveFinite | None = Field(
+        default=None, description="Per-axis standard deviation of this pose's points, mm."
+    )
+
+
+class MeasurementCreate(_Strict):
+    angle_unit: AngleUnit
+    length_unit: LengthUnit
+    frame: Frame = Field(description="Frame of the points: robot base or tracker.")
+    markers: list[Name] = Field(default_factory=lambda: ["marker"], min_length=1)
+    joint_names: list[Name] | None = Field(
+        default=None, description="Order of the q values (default: the robot's joint order)."
+    )
+    poses: list[MeasurementPoseCreate] = Field(min_length=1)
+
+
+class MeasurementPublic(BaseModel):
+    id: str
+    robot_id: str
+    sha256: str = Field(description="Content hash of the SI measurement set.")
+    n_poses: int
+    n_markers: int
+    frame: Frame
+    markers: list[str]
+    joint_names: list[str]
+    warnings: list[str]
+    created_at: datetime
+    data: dict[str, Any] | None = Field(
+        default=None, description="The measurement set, SI (m, rad); on GET only."
+    )
+
+
+# ----------------------------------------------------------------------------------------- jobs
+
+
+class JobCreate(_Strict):
+    robot_id: Name
+    measurement_id: Name
+    validation_measurement_id: Name | None = None
+    method: str = Field(default="pso-lm", description="pso-lm (default), lm, ls or pso.")
+    error_model: ErrorModelName | None = Field(
+        default=None, description="Default: dh for DH robots, joint-placement otherwise."
+    )
+    options: dict[str, Any] = Field(default_factory=dict, description="Options of the method.")
+    seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
+    time_limit_s: PositiveFinite | None = Field(
+        default=None, description="Wall-clock limit, s (default and cap: the service's)."
+    )
+
+
+class JobProgress(BaseModel):
+    phase: str | None
+    iteration: int | None
+    cost: float | None = Field(description="Objective (eq 9; m² unweighted).")
+
+
+class JobError(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    code: str
+    message: str
+    errors: list[dict[str, Any]] = Field(default_factory=list)
+
+
+class JobPublic(BaseModel):
+    id: str
+    status: JobStatus
+    robot_id: str
+    measurement_id: str
+    validation_measurement_id: str | None
+    method: str
+    error_model: str
+    options: dict[str, Any]
+    seed: int | None
+    time_limit_s: float
+    attempts: int
+    cancel_requested: bool
+    progress: JobProgress
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    updated_at: datetime
+    error: JobError | None
+    result: dict[str, Any] | None = Field(
+        default=None, description="Calibration result (issue 3 JSON) once succeeded."
+    )
+    links: dict[str, str]
+
+
+class JobList(BaseModel):
+    items: list[JobPublic]
+    total: int
+    limit: int
+    offset: int

@@ -1,0 +1,328 @@
+"""The embedded default runner: a supervised pool of local worker processes.
+
+Each worker is a plain child process (``python -m kinecal.jobs.local``: no fork of a threaded
+server, no re-import of the caller's ``__main__``). It loops: claim the oldest queued job from
+the database, run it with :func:`kinecal.jobs.pipeline.run_job`, repeat; when idle it sleeps
+until the service writes a wake-up byte to its stdin (``submit``) or ``KINECAL_WORKER_POLL_S``
+passes, then looks at the database again. The database is the queue, so nothing is lost when
+the service dies.
+
+A supervisor thread in the service process
+
+- restarts workers that died and re-queues the job they were running (``failed`` after
+  ``KINECAL_JOB_MAX_ATTEMPTS`` attempts),
+- kills the worker of a job that overran its time limit (or ignored a cancel) by more than
+  ``KINECAL_JOB_KILL_GRACE_S`` and ends that job ``failed`` (``canceled``) — the cooperative stop
+  through the solver's cancel callback comes first.
+
+Workers die with the service: their stdin reaches end-of-file when the service process is gone
+(and ``PR_SET_PDEATHSIG`` on Linux), and :meth:`LocalRunner.start` re-queues jobs a killed
+service left ``running``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from ..settings import Settings
+from ..store import Database, JobRepository
+
+log = logging.getLogger("kinecal.jobs.local")
+
+_PR_SET_PDEATHSIG = 1
+
+
+def worker_name(pid: int) -> str:
+    """The ``JobRow.worker`` value of a local worker process."""
+    return f"local:{socket.gethostname()}:{pid}"
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    database_url: str
+    parent_pid: int
+    poll_s: float
+    progress_interval_s: float
+    log_level: str
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the stdin EOF check still applies
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(0)
+
+
+class _Control:
+    """The worker's view of its stdin: ``w`` wakes it, ``q`` asks it to quit after the current
+    job, end-of-file (the service is gone) ends the process at once."""
+
+    def __init__(self, stream: Any) -> None:
+        self.wake = threading.Event()
+        self.quit = threading.Event()
+        self._stream = stream
+        threading.Thread(target=self._read, name="kinecal-control", daemon=True).start()
+
+    def _read(self) -> None:
+        while True:
+            chunk = self._stream.read1(64) if hasattr(self._stream, "read1") else b""
+            if not chunk:
+                os._exit(0)  # the service died: its supervisor re-queues our job at restart
+            if b"q" in chunk:
+                self.quit.set()
+            self.wake.set()
+
+
+def worker_main(config: WorkerConfig) -> None:
+    """Body of one worker process."""
+    _die_with_parent(config.parent_pid)
+    # Ctrl-C reaches the whole process group: the service shuts the pool down in order.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.basicConfig(
+        level=config.log_level.upper(),
+        format="%(asctime)s %(levelname)s %(name)s[%(process)d] %(message)s",
+    )
+    control = _Control(sys.stdin.buffer)
+    # Import the numerical core before the first job so the first job is not slower.
+    from ..calib import export, identify, measurements, problem  # noqa: F401
+    from .pipeline import run_job
+
+    db = Database(config.database_url)
+    name = worker_name(os.getpid())
+
+    def alive() -> bool:
+        return os.getppid() == config.parent_pid
+
+    while not control.quit.is_set() and alive():
+        control.wake.clear()
+        try:
+            with db.session() as session:
+                claimed = JobRepository(session).claim_next(name)
+        except Exception:
+            log.exception("worker %s could not claim a job", name)
+            claimed = None
+            time.sleep(config.poll_s)
+        if claimed is not None:
+            job_id, attempt = claimed
+            run_job(
+                db,
+                job_id,
+                attempt,
+                progress_interval_s=config.progress_interval_s,
+                alive=alive,
+            )
+            continue
+        control.wake.wait(timeout=config.poll_s)
+    db.dispose()
+    logging.shutdown()
+    os._exit(0)  # no interpreter finalization under the stdin reader thread
+
+
+class LocalRunner:
+    """``KINECAL_RUNNER=local``: ``settings.workers`` supervised worker processes."""
+
+    name = "local"
+
+    def __init__(self, settings: Settings, database: Database) -> None:
+        self.settings = settings
+        self.db = database
+        self._workers: dict[str, subprocess.Popen[bytes]] = {}
+        self._lock = threading.Lock()
+        self._halt = threading.Event()
+        self._supervisor: threading.Thread | None = None
+        self._started = False
+        self.restarts = 0
+
+    # --- JobRunner -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self._started:
+            return
+        self._started = True
+        self._halt.clear()
+        with self.db.session() as session:
+            outcome = JobRepository(session).requeue_running(
+                max_attempts=self.settings.job_max_attempts,
+                reason="the service stopped while the job was running",
+            )
+        if outcome:
+            log.warning("recovered %d job(s) left running: %s", len(outcome), outcome)
+        for _ in range(self.settings.workers):
+            self._spawn()
+        self._supervisor = threading.Thread(
+            target=self._supervise, name="kinecal-supervisor", daemon=True
+        )
+        self._supervisor.start()
+
+    def submit(self, job_id: str) -> None:
+        self._broadcast(b"w")
+
+    def cancel(self, job_id: str) -> None:
+        # The running attempt polls the database flag; the supervisor kills it after the grace.
+        return None
+
+    def stop(self) -> None:
+        if not self._started:
+            return
+        self._halt.set()
+        if self._supervisor is not None:
+            self._supervisor.join(timeout=5.0)
+        with self._lock:
+            workers = dict(self._workers)
+        self._broadcast(b"q")
+        deadline = time.monotonic() + self.settings.job_kill_grace_s
+        for process in workers.values():
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        for process in workers.values():
+            if process.poll() is None:
+                process.terminate()
+                try:
+                    process.wait(timeout=2.0)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait(timeout=2.0)
+            if process.stdin is not None:
+                with contextlib.suppress(OSError):
+                    process.stdin.close()
+        with self.db.session() as session:
+            JobRepository(session).requeue_running(
+                max_attempts=self.settings.job_max_attempts,
+                workers=list(workers),
+                reason="the service stopped while the job was running",
+            )
+        with self._lock:
+            self._workers.clear()
+        self._started = False
+
+    def health(self) -> dict[str, Any]:
+        with self._lock:
+            alive = sum(1 for p in self._workers.values() if p.poll() is None)
+        return {
+            "ok": alive >= 1,
+            "name": self.name,
+            "workers": alive,
+            "configured_workers": self.settings.workers,
+            "restarts": self.restarts,
+        }
+
+    # --- internals ------------------------------------------------------------------------------
+
+    def worker_pids(self) -> list[int]:
+        with self._lock:
+            return [p.pid for p in self._workers.values()]
+
+    def _broadcast(self, message: bytes) -> None:
+        with self._lock:
+            for process in self._workers.values():
+                if process.stdin is None or process.poll() is not None:
+                    continue
+                with contextlib.suppress(OSError, ValueError):
+                    process.stdin.write(message)
+                    process.stdin.flush()
+
+    def _spawn(self) -> None:
+        config = WorkerConfig(
+            database_url=self.db.url,
+            parent_pid=os.getpid(),
+            poll_s=self.settings.worker_poll_s,
+            progress_interval_s=self.settings.progress_interval_s,
+            log_level=self.settings.log_level,
+        )
+        process = subprocess.Popen(
+            [sys.executable, "-m", "kinecal.jobs.local", config.to_json()],
+            stdin=subprocess.PIPE,
+            close_fds=True,
+        )
+        with self._lock:
+            self._workers[worker_name(process.pid)] = process
+
+    def _supervise(self) -> None:
+        while not self._halt.wait(0.25):
+            try:
+                self._enforce_limits()
+                self._replace_dead()
+            except Exception:
+                log.exception("job supervisor error")
+
+    def _enforce_limits(self) -> None:
+        with self._lock:
+            workers = dict(self._workers)
+        if not workers:
+            return
+        with self.db.session() as session:
+            repo = JobRepository(session)
+            late = [row for row in repo.overdue(self.settings.job_kill_grace_s)]
+            late = [row for row in late if row.worker in workers]
+            victims = []
+            for row in late:
+                if row.cancel_requested:
+                    error = {"code": "canceled", "message": "canceled by request (worker killed)"}
+                    status = "canceled"
+                else:
+                    error = {
+                        "code": "time-limit",
+                        "message": f"time limit of {row.time_limit_s:g} s exceeded (worker killed)",
+                    }
+                    status = "failed"
+                if repo.fail_running(row.id, error, status=status):
+                    victims.append(row.worker)
+        for name in victims:
+            process = workers.get(name or "")
+            if process is not None and process.poll() is None:
+                log.warning("killing worker %s (job over its limit or canceled)", name)
+                process.kill()
+
+    def _replace_dead(self) -> None:
+        with self._lock:
+            dead = {n: p for n, p in self._workers.items() if p.poll() is not None}
+            for name in dead:
+                del self._workers[name]
+        if not dead:
+            return
+        for process in dead.values():
+            if process.stdin is not None:
+                with contextlib.suppress(OSError):
+                    process.stdin.close()
+        with self.db.session() as session:
+            outcome = JobRepository(session).requeue_running(
+                max_attempts=self.settings.job_max_attempts,
+                workers=list(dead),
+                reason="the worker process died while running the job",
+            )
+        for name, process in dead.items():
+            log.warning("worker %s exited with code %s; restarting", name, process.returncode)
+        if self._halt.is_set():
+            return
+        for _ in dead:
+            self._spawn()
+            self.restarts += 1
+        if outcome:
+            self._broadcast(b"w")
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = sys.argv[1:] if argv is None else argv
+    worker_main(WorkerConfig(**json.loads(args[0])))
+
+
+if __name__ == "__main__":
+    main()

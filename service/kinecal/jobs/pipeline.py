@@ -1,0 +1,364 @@
+"""Run one calibration job from the store, calling the calibration core only.
+
+The database row is the source of truth. A runner (local process pool, Celery, ...) claims a job
+(``JobRepository.claim`` / ``claim_next``, which returns the attempt number) and hands it to
+:func:`run_job`, which
+
+1. loads the robot (bundled registry name or uploaded row) and the measurement sets,
+2. builds the problem and solves it with the job's method, options and seed, writing progress
+   (phase, iteration, cost) at most every ``progress_interval_s`` and polling the cancel flag and
+   the time limit through the solver's cooperative ``cancel`` callback,
+3. exports the corrected URDF (and DH table), reloads it in Pinocchio (export check) and stores
+   result, URDF and DH in one transaction, conditional on the attempt still owning the job.
+
+Any exception ends the job ``failed`` with a JSON error; a cancel ends it ``canceled``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import threading
+import time
+import traceback
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ..calib.errors import CalibError, Canceled, InvalidInput
+from ..store import Database, JobRepository, MeasurementRepository, RobotRepository
+from ..store.db import json_safe
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from ..calib.measurements import MeasurementSet
+    from ..calib.model import RobotModel
+    from ..store.models import RobotRow
+
+log = logging.getLogger("kinecal.jobs")
+
+#: Largest deviation (m) the reloaded corrected URDF may show against the identified model.
+EXPORT_CHECK_TOLERANCE_M = 1e-9
+
+
+_URDF_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+class RobotNotFound(LookupError):
+    """No bundled robot and no uploaded robot has this id."""
+
+
+_MODEL_CACHE: OrderedDict[str, RobotModel] = OrderedDict()
+_MODEL_CACHE_LOCK = threading.Lock()
+_MODEL_CACHE_SIZE = 64
+
+
+def bundled_names() -> list[str]:
+    """Registry names of the bundled robots (sorted)."""
+    from ..calib import robots
+
+    return list(robots.names())
+
+
+def model_from_row(row: RobotRow) -> RobotModel:
+    """Build the ``RobotModel`` of an uploaded robot row (DH table, or URDF + frames)."""
+    from ..calib.model import RobotModel
+
+    if row.source == "dh" and row.dh is not None:
+        from ..calib.dh import DHTable
+
+        return RobotModel.from_dh(DHTable.from_dict(row.dh))
+    return RobotModel.from_urdf(
+        row.urdf, name=row.name, base_frame=row.base_frame, tool_frame=row.tool_frame
+    )
+
+
+def load_robot(session: Session, robot_id: str) -> RobotModel:
+    """The robot ``robot_id``: a bundled registry name or an uploaded robot (cached: immutable)."""
+    with _MODEL_CACHE_LOCK:
+        cached = _MODEL_CACHE.get(robot_id)
+        if cached is not None:
+            _MODEL_CACHE.move_to_end(robot_id)
+            return cached
+    if robot_id in bundled_names():
+        from ..calib import robots
+
+        model = robots.load(robot_id)
+    else:
+        row = RobotRepository(session).get(robot_id)
+        if row is None:
+            raise RobotNotFound(robot_id)
+        model = model_from_row(row)
+    remember_robot(robot_id, model)
+    return model
+
+
+def remember_robot(robot_id: str, model: RobotModel) -> None:
+    """Put an (immutable) robot model into the per-process cache."""
+    with _MODEL_CACHE_LOCK:
+        _MODEL_CACHE[robot_id] = model
+        _MODEL_CACHE.move_to_end(robot_id)
+        while len(_MODEL_CACHE) > _MODEL_CACHE_SIZE:
+            _MODEL_CACHE.popitem(last=False)
+
+
+def default_error_model(model: RobotModel) -> str:
+    """``"dh"`` for robots with a DH table, ``"joint-placement"`` for any other URDF."""
+    return "dh" if getattr(model, "dh", None) is not None else "joint-placement"
+
+
+def load_measurements(session: Session, measurement_id: str) -> MeasurementSet:
+    from ..calib.measurements import MeasurementSet
+
+    row = MeasurementRepository(session).get(measurement_id)
+    if row is None:
+        raise InvalidInput(
+            f"measurement set {measurement_id!r} does not exist", loc=["measurement_id"]
+        )
+    return MeasurementSet.from_dict(row.data)
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """What a job asks for, read from its row."""
+
+    job_id: str
+    robot_id: str
+    measurement_id: str
+    validation_measurement_id: str | None
+    method: str
+    error_model: str
+    options: dict[str, Any]
+    seed: int | None
+    time_limit_s: float
+
+
+def build(session: Session, spec: JobSpec) -> Any:
+    """Build the calibration problem of ``spec`` (robot, measurements, error model)."""
+    from ..calib.problem import build_problem
+
+    model = load_robot(session, spec.robot_id)
+    measurements = load_measurements(session, spec.measurement_id)
+    validation = (
+        load_measurements(session, spec.validation_measurement_id)
+        if spec.validation_measurement_id
+        else None
+    )
+    return build_problem(model, measurements, error_model=spec.error_model, validation=validation)
+
+
+class _Monitor:
+    """Progress writer and cancel poller of one running attempt (throttled DB access)."""
+
+    def __init__(
+        self,
+        db: Database,
+        job_id: str,
+        attempt: int,
+        *,
+        time_limit_s: float,
+        interval_s: float,
+        alive: Callable[[], bool] | None,
+    ) -> None:
+        self.db = db
+        self.job_id = job_id
+        self.attempt = attempt
+        self.deadline = time.monotonic() + time_limit_s
+        self.time_limit_s = time_limit_s
+        self.interval_s = interval_s
+        self.alive = alive
+        self.last_write = 0.0
+        self.last_phase: str | None = None
+        self.last_iteration = 0
+        self.stop = False
+        self.reason: str | None = None  # "time-limit" | "canceled" | "lost"
+
+    def _check(self, now: float) -> None:
+        if now > self.deadline:
+            self.stop, self.reason = True, "time-limit"
+        if self.alive is not None and not self.alive():
+            self.stop, self.reason = True, "lost"
+
+    def progress(self, phase: str, iteration: int, cost: float) -> None:
+        self.last_iteration = int(iteration)
+        now = time.monotonic()
+        self._check(now)
+        if phase != self.last_phase or now - self.last_write >= self.interval_s:
+            self.last_phase = phase
+            self.last_write = now
+            with self.db.session() as session:
+                if JobRepository(session).report_progress(
+                    self.job_id, self.attempt, phase, iteration, cost
+                ):
+                    self.stop = True
+                    self.reason = self.reason or "canceled"
+        if self.stop:
+            raise Canceled(self.message())
+
+    def cancel(self) -> bool:
+        now = time.monotonic()
+        self._check(now)
+        if not self.stop and now - self.last_write >= self.interval_s:
+            self.last_write = now
+            with self.db.session() as session:
+                if JobRepository(session).should_stop(self.job_id, self.attempt):
+                    self.stop = True
+                    self.reason = self.reason or "canceled"
+        return self.stop
+
+    def phase(self, phase: str) -> None:
+        """Record a pipeline phase (loading, export, ...) and honour a pending cancel."""
+        self.progress(phase, self.last_iteration, float("nan"))
+
+    def message(self) -> str:
+        if self.reason == "time-limit":
+            return f"time limit of {self.time_limit_s:g} s exceeded"
+        if self.reason == "lost":
+            return "the worker lost its supervisor"
+        return "canceled by request"
+
+
+def run_job(
+    db: Database,
+    job_id: str,
+    attempt: int,
+    *,
+    progress_interval_s: float = 0.1,
+    alive: Callable[[], bool] | None = None,
+) -> str:
+    """Run attempt ``attempt`` of the claimed job ``job_id``; returns the final status
+    (``"succeeded"``, ``"failed"``, ``"canceled"``, or ``"lost"`` when the attempt no longer owns
+    the job and wrote nothing)."""
+    with db.session() as session:
+        row = JobRepository(session).get(job_id)
+        if row is None or row.status != "running" or row.attempts != attempt:
+            return "lost"
+        spec = JobSpec(
+            job_id=row.id,
+            robot_id=row.robot_id,
+            measurement_id=row.measurement_id,
+            validation_measurement_id=row.validation_measurement_id,
+            method=row.method,
+            error_model=row.error_model,
+            options=dict(row.options or {}),
+            seed=row.seed,
+            time_limit_s=float(row.time_limit_s),
+        )
+    monitor = _Monitor(
+        db,
+        job_id,
+        attempt,
+        time_limit_s=spec.time_limit_s,
+        interval_s=progress_interval_s,
+        alive=alive,
+    )
+    t0 = time.perf_counter()
+    try:
+        monitor.phase("loading")
+        with db.session() as session:
+            problem = build(session, spec)
+        result, urdf, dh, check = _solve_and_export(problem, spec, monitor)
+    except Canceled as exc:
+        status = "failed" if monitor.reason in ("time-limit", "lost") else "canceled"
+        code = "time-limit" if monitor.reason == "time-limit" else "canceled"
+        return _finish(db, spec, attempt, status, error={"code": code, "message": str(exc)})
+    except CalibError as exc:
+        error = {"code": exc.code, "message": exc.message, "errors": list(exc.errors)}
+        return _finish(db, spec, attempt, "failed", error=error)
+    except Exception as exc:
+        log.exception("job %s failed with an internal error", job_id)
+        error = {
+            "code": "internal-error",
+            "message": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=8),
+        }
+        return _finish(db, spec, attempt, "failed", error=error)
+    document = json_safe(result.to_json())
+    document["export_check"] = check
+    document["registration"] = {
+        "T_tracker_base": json_safe(result.T_tracker_base),
+        "length_unit": "m",
+        "note": "pose of the robot base in the measurement frame; not baked into the URDF",
+    }
+    document["job"] = {
+        "id": job_id,
+        "attempt": attempt,
+        "worker_pid": os.getpid(),
+        "pipeline_s": time.perf_counter() - t0,
+    }
+    if not check["passed"]:
+        error = {
+            "code": "export-check-failed",
+            "message": (
+                f"the exported URDF, reloaded in Pinocchio, deviates by "
+                f"{check['max_deviation_m']:.3e} m from the "
+                f"identified model (tolerance {EXPORT_CHECK_TOLERANCE_M:g} m)"
+            ),
+        }
+        return _finish(db, spec, attempt, "failed", error=error, result=document)
+    return _finish(
+        db, spec, attempt, "succeeded", result=document, corrected_urdf=urdf, corrected_dh=dh
+    )
+
+
+def _solve_and_export(
+    problem: Any, spec: JobSpec, monitor: _Monitor
+) -> tuple[Any, str, dict[str, Any] | None, dict[str, Any]]:
+    import numpy as np
+
+    from ..calib import export
+    from ..calib.identify import options_from_dict, solve
+
+    options = options_from_dict(spec.method, spec.options)
+    result = solve(
+        problem,
+        spec.method,
+        options,
+        progress=monitor.progress,
+        cancel=monitor.cancel,
+        seed=spec.seed,
+    )
+    monitor.phase("export")
+    model = result.corrected_model
+    offsets = np.asarray(result.marker_offsets, dtype=float).reshape(-1, 3)
+    markers = dict(zip(result.markers, offsets, strict=True))
+    if not all(_URDF_NAME.match(name) for name in markers):
+        markers = {}  # marker names that are not URDF link names: offsets stay in the result
+    urdf = export.corrected_urdf(model, markers)
+    dh = export.corrected_dh(model) if spec.error_model == "dh" else None
+    q = np.asarray(problem.measurements.q, dtype=float)
+    validation = problem.validation
+    if validation is not None:
+        q = np.vstack([q, np.asarray(validation.q, dtype=float)])
+    check = export.check(urdf, model, q, offsets, tolerance_m=EXPORT_CHECK_TOLERANCE_M)
+    return (
+        result,
+        urdf,
+        dh,
+        {
+            "max_deviation_m": check.max_deviation_m,
+            "rms_deviation_m": check.rms_deviation_m,
+            "n_points": check.n_points,
+            "tolerance_m": check.tolerance_m,
+            "passed": bool(check.passed),
+        },
+    )
+
+
+def _finish(
+    db: Database,
+    spec: JobSpec,
+    attempt: int,
+    status: str,
+    **fields: Any,
+) -> str:
+    with db.session() as session:
+        owned = JobRepository(session).finish(spec.job_id, attempt, status, **fields)
+    if not owned:
+        log.warning("job %s attempt %d lost ownership; result dropped", spec.job_id, attempt)
+        return "lost"
+    log.info("job %s attempt %d: %s", spec.job_id, attempt, status)
+    return status

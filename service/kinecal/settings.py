@@ -1,0 +1,53 @@
+"""Service configuration: environment (``KINECAL_*``) -> :class:`Settings` -> ``create_app``.
+
+Configuration flows one way. Nothing reads the environment at import time; callers construct
+``Settings()`` (which reads ``KINECAL_*`` variables) or pass explicit values, and hand the object
+down as an argument.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def _default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+class Settings(BaseSettings):
+    """Settings of the REST service and its job runner (read from ``KINECAL_*`` variables)."""
+
+    model_config = SettingsConfigDict(env_prefix="KINECAL_", extra="ignore", frozen=True)
+
+    #: SQLAlchemy URL of the database (``sqlite:///path`` or ``postgresql+psycopg://...``).
+    database_url: str = "sqlite:///./kinecal.db"
+    #: Which job runner executes calibration jobs: the embedded process pool or Celery.
+    runner: Literal["local", "celery"] = "local"
+    #: Number of worker processes of the local runner (default: the number of CPU cores).
+    workers: int = Field(default_factory=_default_workers, ge=1, le=256)
+    #: Broker URL of a distributed runner (Celery on Redis).
+    broker_url: str = "redis://127.0.0.1:6379/0"
+    #: Wall-clock limit of one job attempt, seconds. Past it the job ends ``failed``.
+    job_time_limit_s: float = Field(default=600.0, gt=0)
+    #: Extra seconds a job past its limit (or canceled) gets to stop cooperatively before its
+    #: worker process is killed.
+    job_kill_grace_s: float = Field(default=5.0, ge=0)
+    #: Attempts a job gets when its worker dies (crash, kill) before it ends ``failed``.
+    job_max_attempts: int = Field(default=3, ge=1)
+    #: Largest accepted request body, bytes (larger: 413).
+    max_request_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
+    #: Seconds between the progress/cancel database polls of a running job.
+    progress_interval_s: float = Field(default=0.1, gt=0)
+    #: Seconds an idle worker waits before it looks for queued jobs in the database again.
+    worker_poll_s: float = Field(default=1.0, gt=0)
+    #: Largest number of jobs ``GET /v1/jobs`` returns in one page.
+    max_page_size: int = Field(default=500, ge=1)
+    #: Default host and port of ``kinecal serve``.
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    #: Python logging level of the service.
+    log_level: str = "info"

@@ -1,0 +1,139 @@
+"""ORM models: robots, plans, measurement sets and jobs.
+
+Timestamps are timezone-aware UTC. JSON columns hold JSON-safe documents only (finite numbers,
+NaN/Inf replaced by ``null`` before they are written). Bundled robots are not rows: they are
+resolved from the registry by name, so ``robot_id`` columns carry no foreign key.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text
+from sqlalchemy.engine import Dialect
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
+
+#: Job states: ``queued → running → succeeded | failed | canceled``.
+JOB_STATUSES: tuple[str, ...] = ("queued", "running", "succeeded", "failed", "canceled")
+TERMINAL_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "canceled"})
+
+
+def utcnow() -> datetime:
+    """The current time, timezone-aware UTC."""
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """A timestamp stored as UTC and always read back timezone-aware (SQLite drops the zone)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetimes are not stored; use timezone-aware UTC")
+        value = value.astimezone(UTC)
+        return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class RobotRow(Base):
+    """An uploaded robot (URDF or DH table). Immutable; ``id`` derives from ``sha256``."""
+
+    __tablename__ = "robots"
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    name: Mapped[str] = mapped_column(String(200))
+    #: ``"urdf"`` or ``"dh"``: what the client sent.
+    source: Mapped[str] = mapped_column(String(8))
+    #: The URDF the model is built from (for DH robots: the generated URDF).
+    urdf: Mapped[str] = mapped_column(Text)
+    #: The DH table as sent (its own units), for DH robots.
+    dh: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    base_frame: Mapped[str] = mapped_column(String(200))
+    tool_frame: Mapped[str] = mapped_column(String(200))
+    joint_names: Mapped[list[Any]] = mapped_column(JSON)
+    warnings: Mapped[list[Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class PlanRow(Base):
+    """A sampling plan computed for a robot (the JSON document of the plan)."""
+
+    __tablename__ = "plans"
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    robot_id: Mapped[str] = mapped_column(String(64), index=True)
+    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    document: Mapped[dict[str, Any]] = mapped_column(JSON)
+    #: The plan as CSV (``pose_id,<joint names>``) in the plan's units.
+    csv: Mapped[str] = mapped_column(Text)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class MeasurementRow(Base):
+    """A measurement set of one robot, SI document of ``MeasurementSet.to_dict()``. Immutable."""
+
+    __tablename__ = "measurements"
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    robot_id: Mapped[str] = mapped_column(String(64), index=True)
+    #: ``MeasurementSet.sha256()``: content hash of the SI arrays and names.
+    sha256: Mapped[str] = mapped_column(String(64))
+    frame: Mapped[str] = mapped_column(String(16))
+    n_poses: Mapped[int] = mapped_column(Integer)
+    n_markers: Mapped[int] = mapped_column(Integer)
+    data: Mapped[dict[str, Any]] = mapped_column(JSON)
+    warnings: Mapped[list[Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class JobRow(Base):
+    """A calibration job; the database row is the source of truth for its state."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_status_created", "status", "created_at"),)
+
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    robot_id: Mapped[str] = mapped_column(String(64), index=True)
+    measurement_id: Mapped[str] = mapped_column(String(64), ForeignKey("measurements.id"))
+    validation_measurement_id: Mapped[str | None] = mapped_column(
+        String(64), ForeignKey("measurements.id"), nullable=True
+    )
+    method: Mapped[str] = mapped_column(String(32))
+    error_model: Mapped[str] = mapped_column(String(32))
+    options: Mapped[dict[str, Any]] = mapped_column(JSON)
+    seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    #: Wall-clock limit of one attempt, seconds.
+    time_limit_s: Mapped[float] = mapped_column(Float)
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: Number of times a worker started this job (a crash re-queue increments it).
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    #: Who runs the current attempt (``host:pid``), while running.
+    worker: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    phase: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    iteration: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    #: Latest objective value reported by the identifier (eq 9, m²).
+    cost: Mapped[float | None] = mapped_column(Float, nullable=True)
+    error: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    corrected_urdf: Mapped[str | None] = mapped_column(Text, nullable=True)
+    corrected_dh: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)

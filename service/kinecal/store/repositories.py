@@ -1,0 +1,331 @@
+"""Repositories: the only code that reads or writes rows. Each takes a ``Session`` (one
+transaction, owned by the caller) and returns ORM rows.
+
+Job transitions are conditional updates (``... WHERE status = 'queued'``) so that several
+processes (API, local workers, Celery workers) can race on one row safely on SQLite and
+PostgreSQL: exactly one claim wins, and only the attempt that owns a running job can finish it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import uuid
+from collections.abc import Sequence
+from datetime import timedelta
+from typing import Any
+
+from sqlalchemy import ColumnElement, and_, func, or_, select, update
+from sqlalchemy.orm import Session
+
+from .db import json_safe
+from .models import TERMINAL_STATUSES, JobRow, MeasurementRow, PlanRow, RobotRow, utcnow
+
+
+def content_sha256(document: Any) -> str:
+    """sha256 of the canonical JSON of ``document`` (sorted keys, no whitespace)."""
+    text = json.dumps(json_safe(document), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def new_id(prefix: str) -> str:
+    """A random id ``<prefix>_<32 hex>``."""
+    return f"{prefix}_{uuid.uuid4().hex}"
+
+
+class RobotRepository:
+    def __init__(self, session: Session) -> None:
+        self.session = session
+
+    def get(self, robot_id: str) -> RobotRow | None:
+        return self.session.get(RobotRow, robot_id)
+
+    def list(self) -> Sequence[RobotRow]:
+        return self.session.scalars(select(RobotRow).order_by(RobotRow.created_at)).all()
+
+    def add(self, row: RobotRow) -> tuple[RobotRow, bool]:
+        """Insert ``row`` unless a robot with the same content exists; (row, created)."""
+        existing = self.session.scalars(
+            select(RobotRow).where(RobotRow.sha256 == row.sha256)
+        ).first()
+        if existing is not None:
+            return existing, False
+        self.session.add(row)
+        self.session.flush()
+        return row, True
+
+
+class PlanRepository:
+    def __init__(self, session: Session) -> None:
+        self.session = session
+
+    def get(self, plan_id: str) -> PlanRow | None:
+        return self.session.get(PlanRow, plan_id)
+
+    def add(self, row: PlanRow) -> PlanRow:
+        self.session.add(row)
+        self.session.flush()
+        return row
+
+
+class MeasurementRepository:
+    def __init__(self, session: Session) -> None:
+        self.session = session
+
+    def get(self, measurement_id: str) -> MeasurementRow | None:
+        return self.session.get(MeasurementRow, measurement_id)
+
+    def add(self, row: MeasurementRow) -> tuple[MeasurementRow, bool]:
+        """Insert ``row`` unless it exists (same id = same robot and content); (row, created)."""
+        existing = self.session.get(MeasurementRow, row.id)
+        if existing is not None:
+            return existing, False
+        self.session.add(row)
+        self.session.flush()
+        return row, True
+
+
+class JobRepository:
+    def __init__(self, session: Session) -> None:
+        self.session = session
+
+    def get(self, job_id: str) -> JobRow | None:
+        return self.session.get(JobRow, job_id)
+
+    def add(self, row: JobRow) -> JobRow:
+        self.session.add(row)
+        self.session.flush()
+        return row
+
+    def list(
+        self,
+        *,
+        status: Sequence[str] | None = None,
+        robot_id: str | None = None,
+        limit: int = 100,
+        offset: int = 0,
+    ) -> tuple[Sequence[JobRow], int]:
+        """Jobs newest first, filtered by status and robot; (page, total count)."""
+        conditions: list[ColumnElement[bool]] = []
+        if status:
+            conditions.append(JobRow.status.in_(list(status)))
+        if robot_id is not None:
+            conditions.append(JobRow.robot_id == robot_id)
+        where = and_(*conditions) if conditions else None
+        query = select(JobRow)
+        count = select(func.count()).select_from(JobRow)
+        if where is not None:
+            query = query.where(where)
+            count = count.where(where)
+        rows = self.session.scalars(
+            query.order_by(JobRow.created_at.desc(), JobRow.id).limit(limit).offset(offset)
+        ).all()
+        return rows, int(self.session.scalar(count) or 0)
+
+    def counts(self) -> dict[str, int]:
+        """Number of jobs per status."""
+        rows = self.session.execute(select(JobRow.status, func.count()).group_by(JobRow.status))
+        return {str(status): int(n) for status, n in rows}
+
+    # --- transitions -----------------------------------------------------------------------
+
+    def request_cancel(self, job_id: str) -> str | None:
+        """Cancel a queued job at once, flag a running one; the status after, None if unknown.
+
+        A terminal job is left alone (the caller answers 409).
+        """
+        now = utcnow()
+        self.session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.status == "queued")
+            .values(
+                status="canceled",
+                cancel_requested=True,
+                finished_at=now,
+                updated_at=now,
+                error={"code": "canceled", "message": "canceled while queued"},
+            )
+        )
+        self.session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.status == "running")
+            .values(cancel_requested=True, updated_at=now)
+        )
+        return self.session.scalar(select(JobRow.status).where(JobRow.id == job_id))
+
+    def claim(self, job_id: str, worker: str) -> int | None:
+        """Move ``job_id`` from queued to running for ``worker``; the attempt number or None."""
+        now = utcnow()
+        result = self.session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.status == "queued")
+            .values(
+                status="running",
+                worker=worker,
+                attempts=JobRow.attempts + 1,
+                started_at=now,
+                updated_at=now,
+                phase="starting",
+                iteration=0,
+                cost=None,
+            )
+            .execution_options(synchronize_session=False)
+        )
+        if getattr(result, "rowcount", 0) != 1:
+            return None
+        return self.session.scalar(select(JobRow.attempts).where(JobRow.id == job_id))
+
+    def claim_next(self, worker: str) -> tuple[str, int] | None:
+        """Claim the oldest queued job for ``worker``; (job id, attempt) or None when idle."""
+        for _ in range(16):
+            job_id = self.session.scalar(
+                select(JobRow.id)
+                .where(JobRow.status == "queued")
+                .order_by(JobRow.created_at, JobRow.id)
+                .limit(1)
+            )
+            if job_id is None:
+                return None
+            attempt = self.claim(job_id, worker)
+            if attempt is not None:
+                return job_id, attempt
+        return None
+
+    def report_progress(
+        self, job_id: str, attempt: int, phase: str, iteration: int, cost: float | None
+    ) -> bool:
+        """Write progress of a running attempt; True when the job should stop (cancel flag set,
+        or the attempt no longer owns the job)."""
+        self.session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.status == "running", JobRow.attempts == attempt)
+            .values(
+                phase=phase,
+                iteration=int(iteration),
+                cost=json_safe(float(cost)) if cost is not None else None,
+                updated_at=utcnow(),
+            )
+            .execution_options(synchronize_session=False)
+        )
+        return self.should_stop(job_id, attempt)
+
+    def should_stop(self, job_id: str, attempt: int) -> bool:
+        row = self.session.execute(
+            select(JobRow.status, JobRow.attempts, JobRow.cancel_requested).where(
+                JobRow.id == job_id
+            )
+        ).first()
+        if row is None:
+            return True
+        status, attempts, cancel = row
+        return bool(cancel) or status != "running" or attempts != attempt
+
+    def finish(
+        self,
+        job_id: str,
+        attempt: int,
+        status: str,
+        *,
+        result: dict[str, Any] | None = None,
+        corrected_urdf: str | None = None,
+        corrected_dh: dict[str, Any] | None = None,
+        error: dict[str, Any] | None = None,
+    ) -> bool:
+        """End attempt ``attempt`` of a running job in ``status``; False if it lost ownership."""
+        if status not in TERMINAL_STATUSES:
+            raise ValueError(f"not a terminal status: {status!r}")
+        now = utcnow()
+        outcome = self.session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.status == "running", JobRow.attempts == attempt)
+            .values(
+                status=status,
+                result=json_safe(result) if result is not None else None,
+                corrected_urdf=corrected_urdf,
+                corrected_dh=json_safe(corrected_dh) if corrected_dh is not None else None,
+                error=json_safe(error) if error is not None else None,
+                finished_at=now,
+                updated_at=now,
+                worker=None,
+                phase="done" if status == "succeeded" else status,
+            )
+            .execution_options(synchronize_session=False)
+        )
+        return getattr(outcome, "rowcount", 0) == 1
+
+    def fail_running(self, job_id: str, error: dict[str, Any], *, status: str = "failed") -> bool:
+        """End a running job (any attempt) in ``status`` with ``error`` (supervisor kills)."""
+        now = utcnow()
+        outcome = self.session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id, JobRow.status == "running")
+            .values(
+                status=status,
+                error=json_safe(error),
+                finished_at=now,
+                updated_at=now,
+                worker=None,
+                phase=status,
+            )
+            .execution_options(synchronize_session=False)
+        )
+        return getattr(outcome, "rowcount", 0) == 1
+
+    def requeue_running(
+        self, *, max_attempts: int, workers: Sequence[str] | None = None, reason: str
+    ) -> dict[str, str]:
+        """Running jobs (of ``workers``, or all) whose worker is gone: back to ``queued``, or
+        ``failed`` once ``max_attempts`` are used, or ``canceled`` if a cancel was requested.
+        Returns ``{job_id: new status}``."""
+        query = select(JobRow).where(JobRow.status == "running")
+        if workers is not None:
+            query = query.where(JobRow.worker.in_(list(workers)))
+        outcome: dict[str, str] = {}
+        now = utcnow()
+        for row in self.session.scalars(query).all():
+            if row.cancel_requested:
+                row.status = "canceled"
+                row.error = {"code": "canceled", "message": f"canceled ({reason})"}
+                row.finished_at = now
+            elif row.attempts >= max_attempts:
+                row.status = "failed"
+                row.error = {
+                    "code": "worker-lost",
+                    "message": f"{reason}; gave up after {row.attempts} attempt(s)",
+                }
+                row.finished_at = now
+            else:
+                row.status = "queued"
+                row.started_at = None
+            row.worker = None
+            row.phase = None if row.status == "queued" else row.status
+            row.updated_at = now
+            outcome[row.id] = row.status
+        self.session.flush()
+        return outcome
+
+    def overdue(self, grace_s: float) -> Sequence[JobRow]:
+        """Running jobs past their time limit plus ``grace_s``, or canceled ``grace_s`` ago and
+        still running."""
+        now = utcnow()
+        rows = self.session.scalars(select(JobRow).where(JobRow.status == "running")).all()
+        late = []
+        for row in rows:
+            started = row.started_at or now
+            if now > started + timedelta(seconds=row.time_limit_s + grace_s) or (
+                row.cancel_requested and now > row.updated_at + timedelta(seconds=grace_s)
+            ):
+                late.append(row)
+        return late
+
+    def queued_ids(self) -> Sequence[str]:
+        return self.session.scalars(
+            select(JobRow.id).where(JobRow.status == "queued").order_by(JobRow.created_at)
+        ).all()
+
+    def running_of(self, workers: Sequence[str]) -> Sequence[JobRow]:
+        return self.session.scalars(
+            select(JobRow).where(
+                JobRow.status == "running", or_(*[JobRow.worker == w for w in workers])
+            )
+        ).all()
