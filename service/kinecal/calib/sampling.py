@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InvalidInput
+from .errors import InvalidInput, NotIdentifiable
 from .ik import BatchedChain, IKOptions, IKResult, manipulability, solve_positions
 from .units import angle_scale, length_scale
 
@@ -1299,7 +1299,11 @@ def build_plan(model: RobotModel, options: PlanOptions | None = None) -> Samplin
     else:
         val = _fibonacci_validation(model, o, radii, hemi, p_tool, ik, notes)
     q_train = np.array([p.q for p in train if p.reachable]).reshape(-1, model.n_dof)
-    ident = plan_identifiability(model, q_train, o) if q_train.shape[0] else None
+    ident = None
+    try:
+        ident = plan_identifiability(model, q_train, o) if q_train.shape[0] else None
+    except NotIdentifiable as exc:
+        notes.append(f"identifiability not computed: {exc}")
     poses = tuple(train + val)
     summary = PlanSummary(
         strategy=o.strategy,
