@@ -88,7 +88,8 @@ class ToyProblem:
         m = self.measurements
         if m.sigma is None:
             return np.ones(3 * m.q.shape[0])
-        return np.repeat(1.0 / m.sigma[:, 0], 3)
+        w = np.repeat(1.0 / m.sigma[:, 0], 3)
+        return w / np.sqrt(np.mean(w**2))  # ∝ 1/σ, RMS 1 (as build_problem does)
 
     def residuals_batch(self, X: np.ndarray) -> np.ndarray:
         p = positions(NOMINAL + np.atleast_2d(X), self.measurements.q)

@@ -27,8 +27,12 @@ FREE = np.arange(7)
 
 
 def predicted_std(problem, x, sigma=None):
-    """σ²(JᵀWJ)⁻¹ on the free columns computed independently of result.py."""
-    J = problem.jacobian(x)[:, problem.free] * problem.weights[:, None]
+    """σ²(JᵀWJ)⁻¹ on the free columns computed independently of result.py: with the
+    measurements' σ, W = diag(1/σ²) (absolute); else W = I times the given σ²."""
+    J = problem.jacobian(x)[:, problem.free]
+    sig = problem.measurements.sigma
+    if sig is not None:
+        J = J / np.repeat(sig[:, 0], 3)[:, None]
     cov = np.linalg.inv(J.T @ J)
     if sigma is not None:
         cov = cov * sigma**2

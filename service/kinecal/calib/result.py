@@ -5,8 +5,8 @@ angles in deg, every value next to its unit field.
 
 Uncertainty: the covariance of the free parameters is ``σ² (JᵀWJ)⁻¹`` at the solution (J the
 identification Jacobian of the free columns, W the weights, including a robust loss's IRLS
-weights). With the measurements' σ given (weights 1/σ) the covariance is absolute (σ² = 1 in
-weighted units); without, σ² is estimated from the residuals, ``Σ r² / (R − p)``. Parameters the
+weights). With the measurements' σ given (weights ∝ 1/σ) the covariance is absolute,
+``σ_ref² (JᵀWJ)⁻¹`` with ``σ_ref`` the σ of a residual of weight 1; without, σ² is estimated from the residuals, ``Σ r² / (R − p)``. Parameters the
 data cannot determine are held at nominal and reported with ``identifiable: false`` and no std.
 """
 
@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from .identify.base import (
     FloatArray,
+    residual_layout,
     IdentifiabilityLike,
     MeasurementsLike,
     Problem,
@@ -247,8 +248,16 @@ def covariance(
     Js = J / d
     cov_s = np.linalg.pinv(Js.T @ Js, rcond=1e-12, hermitian=True)
     cov = cov_s / np.outer(d, d)
-    if problem.measurements.sigma is not None:
-        return cov, None, "given"
+    sig = problem.measurements.sigma
+    if sig is not None:
+        # weights are ∝ 1/σ (any normalisation): a weighted residual w·r has the standard
+        # deviation σ_ref = w·σ (the same for every row), so cov = σ_ref² (JᵀWJ)⁻¹.
+        pose, marker = residual_layout(problem)
+        meas = pose >= 0
+        w0 = np.asarray(problem.weights, dtype=float)[meas]
+        sigma_rows = np.asarray(sig, dtype=float)[pose[meas], marker[meas]]
+        s_ref = float(np.median(w0 * sigma_rows))
+        return s_ref**2 * cov, s_ref, "given"
     dof = R - p
     s2 = float(r @ r) / dof if dof > 0 else float("nan")
     return s2 * cov, math.sqrt(s2) if math.isfinite(s2) else None, "estimated"
@@ -333,7 +342,7 @@ def build_result(
         iterations=out.iterations,
         cost_before=cost(x0),
         cost_after=cost(x),
-        cost_unit="1 (sigma-weighted)" if weighted else "m^2",
+        cost_unit="m^2 (weighted, weights RMS 1)" if weighted else "m^2",
         options=options_to_dict(options),
         timing_s=time.perf_counter() - t_start,
         solve_s=solve_s,

@@ -7,8 +7,9 @@ calibration problem that :func:`kinecal.calib.problem.build_problem` returns (se
 
 Objective used by every solver (eq 9 of the paper, weighted):
 ``f(x) = (1/m) Σ_i (w_i r_i(x))²`` with ``r`` the unweighted residuals (m), ``w`` the problem's
-``weights`` (1/σ per residual, or 1) and ``m`` the number of training poses. Without σ this is
-the mean over poses of the squared error norm (m²); with σ it is dimensionless.
+``weights`` (∝ 1/σ per residual, or 1; :func:`build_problem` normalises them to RMS 1 so the
+objective stays in m²) and ``m`` the number of training poses: the mean over poses of the
+(weighted) squared error norm, ``problem.cost``.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ class Problem(Protocol):
     @property
     def upper(self) -> FloatArray: ...  # (P,)
     @property
-    def weights(self) -> FloatArray: ...  # (R,) 1/σ per residual (1/m) or ones
+    def weights(self) -> FloatArray: ...  # (R,) ∝ 1/σ per residual, or ones
     @property
     def identifiability(self) -> IdentifiabilityLike: ...
     @property
@@ -153,18 +154,20 @@ def residual_layout(problem: Problem) -> tuple[NDArray[np.intp], NDArray[np.intp
 
     Residuals are ordered pose-major, then marker, then axis, over the *seen* points
     (``docs/interfaces.md``); rows after those (ridge rows of ``selection="all-ridge"``) get
-    index -1. Uses ``problem.residual_pose`` / ``residual_marker`` when the
+    index -1. Uses ``problem.row_pose`` / ``row_marker`` (measurement rows) when the
     problem provides them.
     """
-    rp = getattr(problem, "residual_pose", None)
-    rm = getattr(problem, "residual_marker", None)
+    rp = getattr(problem, "row_pose", None)
+    rm = getattr(problem, "row_marker", None)
     if rp is not None and rm is not None:
-        return np.asarray(rp, dtype=np.intp), np.asarray(rm, dtype=np.intp)
-    pts = np.asarray(problem.measurements.points)
-    seen = ~np.isnan(pts).any(axis=2)  # (m, k)
-    pose, marker = np.nonzero(seen)
-    pose3 = np.repeat(pose, 3).astype(np.intp)
-    marker3 = np.repeat(marker, 3).astype(np.intp)
+        pose3 = np.asarray(rp, dtype=np.intp)
+        marker3 = np.asarray(rm, dtype=np.intp)
+    else:
+        pts = np.asarray(problem.measurements.points)
+        seen = ~np.isnan(pts).any(axis=2)  # (m, k)
+        pose, marker = np.nonzero(seen)
+        pose3 = np.repeat(pose, 3).astype(np.intp)
+        marker3 = np.repeat(marker, 3).astype(np.intp)
     extra = int(np.asarray(problem.weights).size) - pose3.size
     if extra > 0:  # prior rows after the measured ones (e.g. a ridge toward nominal): no point
         pad = np.full(extra, -1, dtype=np.intp)

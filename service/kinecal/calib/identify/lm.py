@@ -1,10 +1,17 @@
 """Levenberg–Marquardt with the paper's μ schedule (eq 13), column-scaled.
 
-``Δz = −(Âᵀ + μ I)⁻¹ ĝ`` on the Jacobi-scaled normal equations ``Â = D⁻¹ JᵀJ D⁻¹``,
-``ĝ = D⁻¹ Jᵀ e``, ``D = sqrt(diag JᵀJ)`` (J and e weighted by 1/σ), so that μ does not depend on
-the units of the parameters: μ0 = 1 means a damping equal to each column's own curvature.
-μ is halved after a step that lowers the objective, doubled (and the step retried, no new
-Jacobian) after one that does not.
+``Δu = −(Â + μ I)⁻¹ ĝ`` on column-scaled normal equations, ``x = D u``:
+
+- ``scaling="parameter"`` (default): D = the parameters' typical sizes (``ParameterSpec.scale``,
+  1 mm / 1 mrad) and residuals in mm, i.e. the paper's normal equations ``JᵀJ + μI`` in the
+  units the paper works in (mm, and mrad rather than rad so that length and angle columns are
+  comparable at arm size). μ0 = 1 is then a light damping and LM behaves like Gauss–Newton near
+  the solution: a few iterations.
+- ``scaling="jacobi"``: D = 1/‖J_j‖ (unit diagonal, independent of any unit); μ0 = 1 is a heavy
+  damping and convergence takes more iterations on ill-conditioned problems.
+
+J and e are weighted (weights ∝ 1/σ). μ is halved after a step that lowers the objective,
+doubled (and the step retried, no new Jacobian) after one that does not.
 """
 
 from __future__ import annotations
@@ -17,6 +24,8 @@ import numpy as np
 from .base import FloatArray, FreeView, Monitor, Problem, SolverOutput
 from .options import LMOptions
 from .robust import robust_solve
+
+_MM = 1e3  # residuals in mm for the "parameter" scaling (the paper's units)
 
 
 @dataclass(frozen=True)
@@ -55,12 +64,17 @@ def levenberg_marquardt(
             break
         g = J.T @ wr
         A = J.T @ J
-        d = np.sqrt(np.diag(A))
-        d = np.where(d > 0, d, 1.0)
-        As = A / np.outer(d, d)
-        gs = g / d
+        cn = np.sqrt(np.diag(A))
+        cn = np.where(cn > 0, cn, 1.0)
+        if opts.scaling == "jacobi":  # unit diagonal
+            dinv, c2 = 1.0 / cn, 1.0
+        else:  # the paper's units: parameters in their typical size, residuals in mm
+            dinv, c2 = view.scale, _MM * _MM
+        As = c2 * (A * np.outer(dinv, dinv))
+        gs = c2 * (g * dinv)
         rnorm = math.sqrt(float(wr @ wr))
-        if rnorm == 0.0 or float(np.max(np.abs(gs))) <= opts.gtol * rnorm:
+        # gtol on the cosine between the residual and each Jacobian column (scale-free)
+        if rnorm == 0.0 or float(np.max(np.abs(g / cn))) <= opts.gtol * rnorm:
             status, reason = "converged", "gradient below gtol"
             break
         accepted = False
@@ -70,7 +84,7 @@ def levenberg_marquardt(
                 s = np.linalg.solve(M, -gs)
             except np.linalg.LinAlgError:
                 s = np.linalg.lstsq(M, -gs, rcond=None)[0]
-            step = s / d
+            step = s * dinv
             z_new = z + step
             wr_new = view.wres(z_new)
             f_new = view.objective(wr_new)
@@ -82,7 +96,7 @@ def levenberg_marquardt(
                 monitor.step(phase, iteration_offset + it, f)
                 accepted = True
                 small_step = float(np.linalg.norm(s)) <= opts.xtol * (
-                    float(np.linalg.norm(d * z)) + opts.xtol
+                    float(np.linalg.norm(z / dinv)) + opts.xtol
                 )
                 if rel < opts.ftol or small_step:
                     status = "converged"
@@ -95,7 +109,7 @@ def levenberg_marquardt(
                 break
             # rejected: the quadratic model's predicted relative reduction tells whether there
             # is anything left to gain (at the noise floor there is not).
-            pred = -(2.0 * float(gs @ s) + float(s @ As @ s)) / (rnorm * rnorm)
+            pred = -(2.0 * float(gs @ s) + float(s @ As @ s)) / (c2 * rnorm * rnorm)
             mu *= opts.mu_increase
             monitor.step(phase, iteration_offset + it, f)
             if pred < opts.ftol:

@@ -32,6 +32,7 @@ from typing import Any
 from ..errors import InvalidInput
 
 LOSSES = ("linear", "huber", "soft-l1")
+SCALINGS = ("parameter", "jacobi")
 
 
 def _check(cond: bool, name: str, msg: str) -> None:
@@ -99,8 +100,8 @@ class LSOptions:
     """
 
     max_iterations: int = 20
-    ftol: float = 1e-10
-    xtol: float = 1e-10
+    ftol: float = 1e-8
+    xtol: float = 1e-8
     rcond: float = 1e-12
     seed: int = 0
 
@@ -114,8 +115,9 @@ class LSOptions:
 class LMOptions(RobustMixin):
     """Levenberg–Marquardt with the paper's μ schedule (eq 13).
 
-    Step ``Δx = −(JᵀJ + μ I)⁻¹ Jᵀ e`` on the Jacobi column-scaled normal equations (unit
-    diagonal, so μ is scale-free). ``mu0 = 1`` (paper), ``μ · mu_decrease`` (½) after a step that
+    Step ``Δx = −(JᵀJ + μ I)⁻¹ Jᵀ e`` on column-scaled normal equations: ``scaling`` =
+    ``"parameter"`` (default: parameters in their typical size, 1 mm / 1 mrad, residuals in mm,
+    the paper's units) or ``"jacobi"`` (unit diagonal); see :mod:`kinecal.calib.identify.lm`. ``mu0 = 1`` (paper), ``μ · mu_decrease`` (½) after a step that
     lowers f, ``μ · mu_increase`` (2) and retry after one that does not; every trial counts as an
     iteration. Stops: RMS error ≤ ``delta`` (m; default 0 = converge to the noise), relative cost
     reduction < ``ftol``, scaled step < ``xtol``, scaled gradient < ``gtol``, μ > ``mu_max``
@@ -126,10 +128,11 @@ class LMOptions(RobustMixin):
     mu_decrease: float = 0.5
     mu_increase: float = 2.0
     mu_max: float = 1e10
+    scaling: str = "parameter"
     max_iterations: int = 100
     delta: float = 0.0
-    ftol: float = 1e-10
-    xtol: float = 1e-10
+    ftol: float = 1e-8
+    xtol: float = 1e-8
     gtol: float = 1e-12
     seed: int = 0
 
@@ -138,6 +141,7 @@ class LMOptions(RobustMixin):
         _check(0 < self.mu_decrease < 1, "mu_decrease", "must be in (0, 1)")
         _check(self.mu_increase > 1, "mu_increase", "must be > 1")
         _check(self.mu_max > self.mu0, "mu_max", "must be > mu0")
+        _check(self.scaling in SCALINGS, "scaling", f"must be one of {list(SCALINGS)}")
         _check(self.max_iterations >= 1, "max_iterations", "must be >= 1")
         _check(self.delta >= 0, "delta", "must be >= 0 (m)")
         _check(min(self.ftol, self.xtol, self.gtol) >= 0, "ftol/xtol/gtol", "must be >= 0")
@@ -217,8 +221,8 @@ class PSOLMOptions(RobustMixin):
     replace_fraction: float = 0.5
     resample_spread: float = 0.1
     max_cycles: int = 5
-    ftol: float = 1e-10
-    xtol: float = 1e-10
+    ftol: float = 1e-8
+    xtol: float = 1e-8
     gtol: float = 1e-12
     seed: int = 0
 

@@ -1,0 +1,438 @@
+"""Benchmarks of the identifiers (issue 3 targets). Run by hand, one command each:
+
+    .venv/bin/python bench/bench_identify.py accuracy   # scenario S accuracy, all methods, seeds
+    .venv/bin/python bench/bench_identify.py speed      # scenario S times (medians) + naive ratio
+    .venv/bin/python bench/bench_identify.py scaling    # 45 -> 4,500 poses; 6 vs 7 DOF (panda)
+    .venv/bin/python bench/bench_identify.py basin      # 30-60 deg joint offsets, 20 trials
+    .venv/bin/python bench/bench_identify.py u          # scenario U (ur10, tracker, marker)
+
+Each prints a markdown table (paste into bench/README.md, section "Calibration core").
+Scenario S: bundled ``space-manipulator``, truth = the paper's Table 3, 45 training + 10
+validation random poses within the limits, σ = 0.01 mm per axis, point at the flange origin,
+base frame, DH error model (markers fixed). Scenario U: ``ur10``, every joint origin moved by
+0.5–2 mm and turned by 0.1–0.5°, T_tracker_base unknown (≈ 2 m away, 35° about z), one marker at
+(15, 150, −20) mm, 50 + 20 random poses, σ = 0.02 mm, joint-placement error model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+from kinecal.calib import robots
+from kinecal.calib.dh import DHJoint, DHTable
+from kinecal.calib.error_model import ErrorModelOptions
+from kinecal.calib.identify import solve
+from kinecal.calib.measurements import MeasurementSet
+from kinecal.calib.model import RobotModel
+from kinecal.calib.problem import CalibrationProblem, build_problem
+
+TABLE3 = (
+    (0.25, -270.37, 0.32, 0.76),
+    (-90.22, -128.22, 0.79, 90.38),
+    (-0.23, -127.63, 248.77, 179.77),
+    (-89.78, -146.46, 208.14, 179.52),
+    (179.49, -166.44, 0.45, 89.29),
+    (0.73, -157.21, 0.23, 91.17),
+)
+
+
+# ------------------------------------------------------------------------------- scenarios
+@dataclass
+class Case:
+    problem: CalibrationProblem
+    q_val: np.ndarray
+    val_true: np.ndarray  # noise-free validation points (v, k, 3), m
+    noise_mean: float  # mean norm of the validation noise, m
+    sigma: float
+    true: RobotModel
+    train_q: np.ndarray
+    train_pts: np.ndarray
+
+
+def dh_truth(nominal: RobotModel, rows: Any) -> RobotModel:
+    assert nominal.dh is not None
+    d = nominal.dh.to_dict(length_unit="mm", angle_unit="deg")
+    for row, (th, dd, a, al) in zip(d["joints"], rows, strict=True):
+        row.update(theta=th, d=dd, a=a, alpha=al)
+    return RobotModel.from_dh(DHTable.from_dict(d))
+
+
+def perturb_placements(model: RobotModel, rng: np.random.Generator) -> RobotModel:
+    out = []
+    for j in model.joints:
+        u, w = rng.standard_normal(3), rng.standard_normal(3)
+        v = u / np.linalg.norm(u) * rng.uniform(0.5e-3, 2e-3)
+        om = w / np.linalg.norm(w) * math.radians(rng.uniform(0.1, 0.5))
+        out.append(j.T_parent_joint @ pin.exp6(np.concatenate([v, om])).homogeneous)
+    return model.with_chain(out, model.T_last_tool)
+
+
+def tracker_pose() -> np.ndarray:
+    T = np.eye(4)
+    c, s = math.cos(math.radians(35)), math.sin(math.radians(35))
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = [1.8, 0.9, 0.3]
+    return T
+
+
+def make_case(
+    nominal: RobotModel,
+    true: RobotModel,
+    *,
+    n_train: int,
+    n_val: int,
+    sigma: float,
+    marker: np.ndarray,
+    T: np.ndarray,
+    frame: str,
+    em: ErrorModelOptions,
+    seed: int,
+) -> Case:
+    rng = np.random.default_rng(seed)
+    q = nominal.random_configurations(n_train + n_val, rng)
+    clean = true.positions(q, p_tool=marker) @ T[:3, :3].T + T[:3, 3]
+    noisy = clean + rng.standard_normal(clean.shape) * sigma
+    kw: dict[str, Any] = {"frame": frame}
+    train = MeasurementSet.create(nominal.joint_names, q[:n_train], noisy[:n_train], **kw)
+    val = MeasurementSet.create(nominal.joint_names, q[n_train:], noisy[n_train:], **kw)
+    problem = build_problem(nominal, train, error_model=em, validation=val)
+    noise = float(np.linalg.norm(noisy[n_train:] - clean[n_train:], axis=1).mean())
+    return Case(
+        problem,
+        q[n_train:],
+        clean[n_train:, None, :],
+        noise,
+        sigma,
+        true,
+        q[:n_train],
+        noisy[:n_train],
+    )
+
+
+def case_s(seed: int = 0, n_train: int = 45, n_val: int = 10, truth: Any = TABLE3) -> Case:
+    nominal = robots.load("space-manipulator")
+    return make_case(
+        nominal,
+        dh_truth(nominal, truth),
+        n_train=n_train,
+        n_val=n_val,
+        sigma=1e-5,
+        marker=np.zeros(3),
+        T=np.eye(4),
+        frame="base",
+        em=ErrorModelOptions(kind="dh", markers=False),
+        seed=seed,
+    )
+
+
+def case_u(seed: int = 0, n_train: int = 50, n_val: int = 20, robot: str = "ur10") -> Case:
+    nominal = robots.load(robot)
+    true = perturb_placements(nominal, np.random.default_rng(1000 + seed))
+    return make_case(
+        nominal,
+        true,
+        n_train=n_train,
+        n_val=n_val,
+        sigma=2e-5,
+        marker=np.array([0.015, 0.150, -0.020]),
+        T=tracker_pose(),
+        frame="tracker",
+        em=ErrorModelOptions(kind="joint-placement"),
+        seed=seed,
+    )
+
+
+def truth_error(case: Case, x: np.ndarray) -> float:
+    pred = case.problem.predict(x, case.q_val)
+    return float(np.linalg.norm(pred - case.val_true, axis=-1).mean())
+
+
+def median_time(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    out = fn()  # warm-up
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts), out
+
+
+# ------------------------------------------------------------------------------- naive
+class Naive:
+    """The straightforward implementation: paper's 4n DH parameters, Python loops over particles
+    and poses (textbook DH row products), scipy ``least_squares`` with finite differences."""
+
+    def __init__(self, case: Case):
+        self.table = case.problem.model.dh
+        self.q = case.train_q
+        self.pts = case.train_pts
+
+    def table_for(self, dx: np.ndarray) -> DHTable:
+        rows = []
+        for i, j in enumerate(self.table.joints):
+            t, d, a, al = dx[4 * i : 4 * i + 4]
+            rows.append(
+                DHJoint(
+                    j.theta + t,
+                    j.d + d,
+                    j.a + a,
+                    j.alpha + al,
+                    j.kind,
+                    j.lower,
+                    j.upper,
+                    j.name,
+                    j.beta,
+                )
+            )
+        return self.table.with_joints(rows)
+
+    def residuals(self, dx: np.ndarray) -> np.ndarray:
+        tab = self.table_for(dx)
+        out = []
+        for qj, pj in zip(self.q, self.pts, strict=True):  # loop over poses
+            T = np.asarray(tab.T_base_first)
+            for i in range(tab.n_dof):
+                T = T @ tab.row_transform(i, float(qj[i]))
+            T = T @ tab.T_last_tool
+            out.append(T[:3, 3] - pj)
+        return np.concatenate(out)
+
+    def cost(self, dx: np.ndarray) -> float:
+        r = self.residuals(dx)
+        return float(r @ r) / self.q.shape[0]
+
+    def pso(self, particles: int = 60, iterations: int = 40, seed: int = 0) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        n = 4 * self.table.n_dof
+        half = np.tile([math.radians(1), 2e-3, 2e-3, math.radians(1)], self.table.n_dof)
+        x = rng.uniform(-half, half, (particles, n))
+        v = np.zeros_like(x)
+        f = np.array([self.cost(xi) for xi in x])  # loop over particles
+        pb, pf = x.copy(), f.copy()
+        g = pb[np.argmin(pf)].copy()
+        for k in range(iterations):
+            w = 0.9 - 0.5 * k / (iterations - 1)
+            for i in range(particles):
+                r1, r2 = rng.random(n), rng.random(n)
+                v[i] = np.clip(
+                    w * v[i] + 1.8 * r1 * (pb[i] - x[i]) + 1.6 * r2 * (g - x[i]),
+                    -0.4 * half,
+                    0.4 * half,
+                )
+                x[i] = np.clip(x[i] + v[i], -half, half)
+                fi = self.cost(x[i])
+                if fi < pf[i]:
+                    pb[i], pf[i] = x[i].copy(), fi
+            g = pb[np.argmin(pf)].copy()
+        return g
+
+    def lm(self, x0: np.ndarray | None = None) -> np.ndarray:
+        n = 4 * self.table.n_dof
+        res = least_squares(self.residuals, np.zeros(n) if x0 is None else x0, method="lm")
+        return res.x
+
+    def pso_lm(self) -> np.ndarray:
+        return self.lm(self.pso())
+
+
+def naive_truth_error(case: Case, naive: Naive, dx: np.ndarray) -> float:
+    tab = naive.table_for(dx)
+    pred = RobotModel.from_dh(tab).positions(case.q_val)
+    return float(np.linalg.norm(pred - case.val_true[:, 0], axis=1).mean())
+
+
+# ------------------------------------------------------------------------------- commands
+def cmd_accuracy(args: argparse.Namespace) -> None:
+    methods = ["ls", "lm", "pso", "pso-lm"]
+    rows: dict[str, list[tuple[float, float, float, str]]] = {m: [] for m in methods}
+    for seed in range(args.seeds):
+        case = case_s(seed)
+        for m in methods:
+            r = solve(case.problem, m)
+            rows[m].append(
+                (
+                    truth_error(case, r.x),
+                    r.statistics.validation_after.mean,
+                    case.noise_mean,
+                    r.status,
+                )
+            )
+    print(f"Scenario S accuracy, {args.seeds} seeds (45 + 10 poses, σ = 0.01 mm):\n")
+    print(
+        "| method | val. mean vs truth, mm (median / max) | val. mean vs meas., mm (median / "
+        "max) | ratio to mean noise norm (median / max) | converged |"
+    )
+    print("|---|---|---|---|---|")
+    for m in methods:
+        t = [v[0] * 1e3 for v in rows[m]]
+        me = [v[1] * 1e3 for v in rows[m]]
+        ratio = [v[1] / v[2] for v in rows[m]]
+        conv = sum(v[3] == "converged" for v in rows[m])
+        print(
+            f"| {m} | {statistics.median(t):.4f} / {max(t):.4f} | {statistics.median(me):.4f} "
+            f"/ {max(me):.4f} | {statistics.median(ratio):.3f} / {max(ratio):.3f} | "
+            f"{conv}/{len(t)} |"
+        )
+
+
+def cmd_speed(args: argparse.Namespace) -> None:
+    case = case_s(0)
+    p = case.problem
+    print(
+        f"Scenario S times (median of {args.repeats} runs, after one warm-up; "
+        f"{int(p.free.sum())} free parameters, 45 poses):\n"
+    )
+    print(
+        "| method | kinecal median ms | val. mean vs truth mm | naive median ms | naive val. "
+        "mean vs truth mm | ratio naive / kinecal |"
+    )
+    print("|---|---|---|---|---|---|")
+    naive = Naive(case)
+    impl = {"lm": naive.lm, "pso": naive.pso, "pso-lm": naive.pso_lm}
+    for m in ["lm", "pso", "pso-lm"]:
+        t, r = median_time(lambda m=m: solve(p, m), args.repeats)
+        nrep = 3 if m == "lm" else 1
+        tn, dx = median_time(impl[m], nrep) if not args.skip_naive else (float("nan"), None)
+        en = naive_truth_error(case, naive, dx) * 1e3 if dx is not None else float("nan")
+        print(
+            f"| {m} | {t * 1e3:.1f} | {truth_error(case, r.x) * 1e3:.4f} | {tn * 1e3:.0f} | "
+            f"{en:.4f} | {tn / t:.0f} |"
+        )
+    # where the time goes
+    x = p.x0
+    X = np.zeros((60, x.size))
+    tj, _ = median_time(lambda: p.jacobian(x), 50)
+    tr, _ = median_time(lambda: p.residuals(x), 50)
+    tc, _ = median_time(lambda: p.cost_batch(X), 50)
+    print(
+        f"\nproblem calls (45 poses): jacobian {tj * 1e3:.2f} ms, residuals {tr * 1e3:.2f} ms, "
+        f"cost_batch(60 particles) {tc * 1e3:.2f} ms"
+    )
+
+
+def cmd_scaling(args: argparse.Namespace) -> None:
+    print("Time (median of 3, ms) against poses and DOF (σ = 0.01/0.02 mm, default options):\n")
+    print(
+        "| robot (DOF, error model) | poses | free params | lm ms | pso ms | pso-lm ms | lm "
+        "val. mean vs truth mm |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for label, make in (
+        ("space-manipulator (6, dh)", lambda n: case_s(0, n_train=n)),
+        ("ur10 (6, joint-placement, tracker)", lambda n: case_u(0, n_train=n)),
+        ("panda (7, joint-placement, tracker)", lambda n: case_u(0, n_train=n, robot="panda")),
+    ):
+        for n in args.poses:
+            case = make(n)
+            p = case.problem
+            row = []
+            res = None
+            for m in ["lm", "pso", "pso-lm"]:
+                t, r = median_time(lambda m=m, p=p: solve(p, m), 3)
+                row.append(t * 1e3)
+                if m == "lm":
+                    res = r
+            assert res is not None
+            print(
+                f"| {label} | {n} | {int(p.free.sum())} | {row[0]:.1f} | {row[1]:.1f} | "
+                f"{row[2]:.1f} | {truth_error(case, res.x) * 1e3:.4f} |"
+            )
+            sys.stdout.flush()
+
+
+def cmd_basin(args: argparse.Namespace) -> None:
+    rng = np.random.default_rng(args.seed)
+    nominal = robots.load("space-manipulator")
+    assert nominal.dh is not None
+    half = math.radians(65.0)
+    box = {f"theta{i + 1}": half for i in range(nominal.n_dof)}
+    ok_p = ok_l = 0
+    lines = []
+    for trial in range(args.trials):
+        off = rng.uniform(30, 60, nominal.n_dof) * rng.choice([-1, 1], nominal.n_dof)
+        d = nominal.dh.to_dict(length_unit="mm", angle_unit="deg")
+        rows = [
+            (r["theta"] + o, r["d"], r["a"], r["alpha"])
+            for r, o in zip(d["joints"], off, strict=True)
+        ]
+        case = case_s(100 + trial, truth=rows)
+        t0 = time.perf_counter()
+        rp = solve(case.problem, "pso-lm", {"box": box, "max_cycles": args.cycles}, seed=trial)
+        tp = time.perf_counter() - t0
+        rl = solve(case.problem, "lm")
+        ep, el = truth_error(case, rp.x), truth_error(case, rl.x)
+        sp, sl = ep <= 3 * case.sigma, el <= 3 * case.sigma
+        ok_p += sp
+        ok_l += sl
+        lines.append(
+            f"| {trial} | {', '.join(f'{o:+.0f}' for o in off)} | {ep * 1e3:.4f} "
+            f"({'ok' if sp else 'FAIL'}, {tp * 1e3:.0f} ms) | {el * 1e3:.3f} "
+            f"({'ok' if sl else 'fail'}) |"
+        )
+    print(
+        f"Basin: joint offsets ±30–60° on every joint, pso-lm box ±65° on theta "
+        f"(others default), max_cycles = {args.cycles}; success = validation mean vs truth "
+        f"≤ 3σ = 0.03 mm.\n"
+    )
+    print(f"**pso-lm {ok_p}/{args.trials}, lm from nominal {ok_l}/{args.trials}**\n")
+    print("| trial | offsets deg | pso-lm val. vs truth mm | lm val. vs truth mm |")
+    print("|---|---|---|---|")
+    print("\n".join(lines))
+
+
+def cmd_u(args: argparse.Namespace) -> None:
+    print(f"Scenario U (ur10, default method pso-lm untuned), {args.seeds} seeds:\n")
+    print(
+        "| seed | status | val. mean vs meas. mm | val. mean vs truth mm | before mm | median ms |"
+    )
+    print("|---|---|---|---|---|---|")
+    for seed in range(args.seeds):
+        case = case_u(seed)
+        t, r = median_time(lambda case=case: solve(case.problem), args.repeats)
+        st = r.statistics
+        print(
+            f"| {seed} | {r.status} | {st.validation_after.mean * 1e3:.4f} | "
+            f"{truth_error(case, r.x) * 1e3:.4f} | {st.validation_before.mean * 1e3:.2f} | "
+            f"{t * 1e3:.1f} |"
+        )
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    a = sub.add_parser("accuracy")
+    a.add_argument("--seeds", type=int, default=10)
+    a.set_defaults(fn=cmd_accuracy)
+    s = sub.add_parser("speed")
+    s.add_argument("--repeats", type=int, default=20)
+    s.add_argument("--skip-naive", action="store_true")
+    s.set_defaults(fn=cmd_speed)
+    c = sub.add_parser("scaling")
+    c.add_argument("--poses", type=int, nargs="+", default=[45, 450, 4500])
+    c.set_defaults(fn=cmd_scaling)
+    b = sub.add_parser("basin")
+    b.add_argument("--trials", type=int, default=20)
+    b.add_argument("--cycles", type=int, default=5)
+    b.add_argument("--seed", type=int, default=0)
+    b.set_defaults(fn=cmd_basin)
+    u = sub.add_parser("u")
+    u.add_argument("--seeds", type=int, default=5)
+    u.add_argument("--repeats", type=int, default=10)
+    u.set_defaults(fn=cmd_u)
+    args = ap.parse_args(argv)
+    args.fn(args)
+
+
+if __name__ == "__main__":
+    main()
