@@ -13,7 +13,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse, Response
 
-from ...calib.errors import InvalidInput, UnknownMethod, UnknownRobot
+from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobot
 from ...jobs.pipeline import (
     JobSpec,
     RobotNotFound,
@@ -31,11 +31,24 @@ from ..schemas import JobCreate, JobList, JobPublic, JobStatus
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
 
+def _problem_locs(exc: CalibError) -> CalibError:
+    """Locations of ``build_problem`` errors in terms of the job request."""
+    fields = {"measurements": "measurement_id", "validation": "validation_measurement_id"}
+    items = []
+    for item in exc.errors or ({"loc": [], "msg": exc.message},):
+        loc = list(item.get("loc", []))
+        if loc and loc[0] in fields:
+            loc = [fields[loc[0]], *loc[1:]]
+        items.append({**item, "loc": ["body", *loc]})
+    exc.errors = tuple(items)
+    return exc
+
+
 def _job_or_404(db: DatabaseDep, job_id: str) -> JobRow:
     with db.session() as session:
         row = JobRepository(session).get(job_id)
     if row is None:
-        raise not_found("job", job_id)
+        raise not_found("job", job_id, loc=["path", "job_id"])
     return row
 
 
@@ -96,8 +109,11 @@ def create_job(
         seed=body.seed,
         time_limit_s=time_limit,
     )
-    with db.session() as session, located("body"):
-        build(session, spec)  # the problem must be buildable (identifiable, consistent)
+    try:
+        with db.session() as session:
+            build(session, spec)  # the problem must be buildable (identifiable, consistent)
+    except CalibError as exc:
+        raise _problem_locs(exc) from None
     row = JobRow(
         id=new_id("job"),
         robot_id=body.robot_id,
@@ -163,9 +179,12 @@ def cancel_job(job_id: str, db: DatabaseDep, runner: RunnerDep) -> JSONResponse:
         repo = JobRepository(session)
         before = repo.get(job_id)
         if before is None:
-            raise not_found("job", job_id)
+            raise not_found("job", job_id, loc=["path", "job_id"])
         if before.status in ("succeeded", "failed", "canceled"):
-            raise conflict(f"job {job_id!r} already ended ({before.status}); nothing to cancel")
+            raise conflict(
+                f"job {job_id!r} already ended ({before.status}); nothing to cancel",
+                loc=["path", "job_id"],
+            )
         repo.request_cancel(job_id)
     runner.cancel(job_id)
     row = _job_or_404(db, job_id)

@@ -196,7 +196,7 @@ def _create(
         with db.session() as session:
             model = load_robot(session, robot_id)
     except (RobotNotFound, UnknownRobot):
-        raise not_found("robot", robot_id) from None
+        raise not_found("robot", robot_id, loc=["path", "robot_id"]) from None
     if content_type in ("application/json", ""):
         if angle_unit or length_unit or frame:
             raise InvalidInput(
@@ -296,7 +296,7 @@ def get_measurement(
     with db.session() as session:
         row = MeasurementRepository(session).get(measurement_id)
         if row is None:
-            raise not_found("measurement set", measurement_id)
+            raise not_found("measurement set", measurement_id, loc=["path", "measurement_id"])
         if accept and "text/csv" in accept:
             if angle_unit is None or length_unit is None:
                 raise UnitError(

@@ -96,7 +96,7 @@ def create_plan(robot_id: str, body: PlanCreate, db: DatabaseDep) -> JSONRespons
         with db.session() as session:
             model = load_robot(session, robot_id)
     except (RobotNotFound, UnknownRobot):
-        raise not_found("robot", robot_id) from None
+        raise not_found("robot", robot_id, loc=["path", "robot_id"]) from None
     options = plan_options(body)
     with located("body"):
         plan = build_plan(model, options)
@@ -131,7 +131,7 @@ def get_plan(
     with db.session() as session:
         row = PlanRepository(session).get(plan_id)
     if row is None:
-        raise not_found("plan", plan_id)
+        raise not_found("plan", plan_id, loc=["path", "plan_id"])
     if accept and "text/csv" in accept:
         return Response(
             row.csv,

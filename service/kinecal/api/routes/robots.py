@@ -34,7 +34,7 @@ def describe_robot(db: DatabaseDep, robot_id: str) -> RobotPublic:
     with db.session() as session:
         row = RobotRepository(session).get(robot_id)
         if row is None:
-            raise not_found("robot", robot_id)
+            raise not_found("robot", robot_id, loc=["path", "robot_id"])
         model = load_robot(session, robot_id)
     return robot_public(robot_id, model, source=row.source, row=row)
 
@@ -131,7 +131,7 @@ def get_robot_urdf(robot_id: str, db: DatabaseDep) -> Response:
         with db.session() as session:
             model = load_robot(session, robot_id)
     except (RobotNotFound, UnknownRobot):
-        raise not_found("robot", robot_id) from None
+        raise not_found("robot", robot_id, loc=["path", "robot_id"]) from None
     return Response(
         model.urdf,
         media_type=URDF_MEDIA_TYPE,
