@@ -276,3 +276,229 @@ def marker_offset_from_zero(
     T = T_tracker_base @ T_base_tool_zero
     R, t = T[:3, :3], T[:3, 3]
     return np.asarray(R.T @ (np.asarray(p_zero_tracker, dtype=float) - t))
+
+
+# --------------------------------------------------------------------------------------------
+# evaluation on the test points
+
+OFFSET_MODES = ("zero-point", "nearest-marker")
+
+
+@dataclass(frozen=True)
+class HeldOutErrors:
+    """Error norms (m) of the 40 test points, in the order of ``Wu2015.test``."""
+
+    label: str
+    pose_ids: tuple[str, ...]
+    errors: NDArray[np.float64]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.errors))
+
+    @property
+    def max(self) -> float:
+        return float(np.max(self.errors))
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean(self.errors**2)))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "label": self.label,
+            "n_points": int(self.errors.size),
+            "mean_mm": self.mean * 1e3,
+            "max_mm": self.max * 1e3,
+            "rms_mm": self.rms * 1e3,
+        }
+
+
+def _effective_q(problem: Any, x: NDArray[np.float64], q: NDArray[np.float64]) -> Any:
+    fn = getattr(problem, "effective_q", None)
+    return q if fn is None else fn(x, q)
+
+
+def held_out_marker_offsets(
+    dataset: Wu2015, problem: Any, x: NDArray[np.float64], *, mode: str = "zero-point"
+) -> NDArray[np.float64]:
+    """Offsets (2, 3) m of the test markers ``T1, T2`` in the tool frame of the model
+    identified by ``problem`` at ``x``.
+
+    ``"zero-point"``: from each test marker's measured position at q = 0 through the identified
+    registration and corrected model (:func:`marker_offset_from_zero`). ``"nearest-marker"``:
+    the identified offset of the nearest calibration marker plus the measured displacement between
+    the two at q = 0, rotated into the tool frame (cancels the model's own error at q = 0, which
+    the two nearby markers share).
+    """
+    if mode not in OFFSET_MODES:
+        raise InvalidInput(f"offset mode must be one of {list(OFFSET_MODES)}", loc=["mode"])
+    T = np.asarray(problem.T_tracker_base(x))
+    mdl = problem.apply(x)
+    q0 = np.asarray(_effective_q(problem, x, np.zeros((1, mdl.n_dof))))[0]
+    T0 = mdl.fk(q0)
+    cal = dataset.calibration.markers
+    offsets = np.asarray(problem.marker_offsets(x))
+    out = np.empty((len(dataset.test.markers), 3))
+    for j, name in enumerate(dataset.test.markers):
+        z = dataset.zero_points[name]
+        if mode == "zero-point":
+            out[j] = marker_offset_from_zero(T, T0, z)
+        else:
+            c = int(np.argmin([np.linalg.norm(dataset.zero_points[m] - z) for m in cal]))
+            R = (T @ T0)[:3, :3]
+            out[j] = offsets[c] + R.T @ (z - dataset.zero_points[cal[c]])
+    return out
+
+
+def evaluate_test_points(
+    dataset: Wu2015,
+    problem: Any,
+    x: NDArray[np.float64],
+    *,
+    mode: str = "zero-point",
+    label: str = "after",
+) -> HeldOutErrors:
+    """Errors of the 40 test points predicted by ``problem`` at ``x`` (registration, corrected
+    geometry, joint deflection when the problem models it, test-marker offsets by ``mode``)."""
+    T = np.asarray(problem.T_tracker_base(x))
+    mdl = problem.apply(x)
+    offs = held_out_marker_offsets(dataset, problem, x, mode=mode)
+    ts = dataset.test
+    errors = np.full(ts.n_poses, np.nan)
+    for j in range(ts.n_markers):
+        sel = ts.seen[:, j]
+        q = np.asarray(_effective_q(problem, x, ts.q[sel]))
+        p_base = mdl.positions(q, offs[j])
+        pred = p_base @ T[:3, :3].T + T[:3, 3]
+        errors[sel] = np.linalg.norm(pred - ts.points[sel, j], axis=1)
+    errors.flags.writeable = False
+    return HeldOutErrors(label=label, pose_ids=ts.pose_ids, errors=errors)
+
+
+def nominal_test_errors(dataset: Wu2015, model: Any) -> HeldOutErrors:
+    """The uncalibrated reference of the authors: nominal model, the separately measured base
+    frame, test-marker offsets from their zero-configuration points."""
+    T = dataset.T_tracker_base_measured
+    T0 = model.fk(np.zeros(model.n_dof))
+    ts = dataset.test
+    errors = np.full(ts.n_poses, np.nan)
+    for j, name in enumerate(ts.markers):
+        sel = ts.seen[:, j]
+        p = marker_offset_from_zero(T, T0, dataset.zero_points[name])
+        pred = model.positions(ts.q[sel], p) @ T[:3, :3].T + T[:3, 3]
+        errors[sel] = np.linalg.norm(pred - ts.points[sel, j], axis=1)
+    errors.flags.writeable = False
+    return HeldOutErrors(label="nominal, measured base frame", pose_ids=ts.pose_ids, errors=errors)
+
+
+@dataclass(frozen=True, eq=False)
+class Wu2015Evaluation:
+    """One calibration of the bundled ``abb-irb120`` on the Wu 2015 data and its test errors.
+
+    ``before``: nominal model with the authors' measured base frame; ``registered``: nominal
+    geometry with the registration and marker offsets fitted to the calibration points (what a
+    calibration gains beyond registration); ``after``: the calibrated model. ``result``: the
+    solve (a :class:`~kinecal.calib.result.CalibrationResult`); ``robust``: the
+    :class:`~kinecal.calib.robust.RobustFit` when asked for; ``compliance``: per-joint report
+    (empty when off). ``registration_delta``: (mm, deg) between the identified and the measured
+    base frame. ``test_offsets``: (2, 3) m, the test markers in the tool frame.
+    """
+
+    before: HeldOutErrors
+    registered: HeldOutErrors
+    after: HeldOutErrors
+    result: Any
+    robust: Any
+    compliance: tuple[Any, ...]
+    registration_delta: tuple[float, float]
+    test_offsets: NDArray[np.float64]
+    offsets_mode: str
+
+    def to_json(self) -> dict[str, Any]:
+        train = self.result.statistics.train_after
+        return {
+            "before": self.before.to_json(),
+            "registered": self.registered.to_json(),
+            "after": self.after.to_json(),
+            "offsets_mode": self.offsets_mode,
+            "train_after": {"mean_mm": train.mean * 1e3, "max_mm": train.max * 1e3},
+            "registration_vs_measured": {
+                "translation_mm": self.registration_delta[0],
+                "rotation_deg": self.registration_delta[1],
+            },
+            "compliance": [c.to_json() for c in self.compliance],
+            "robust": None if self.robust is None else self.robust.to_json(),
+            "test_offsets_mm": (self.test_offsets * 1e3).tolist(),
+        }
+
+
+def calibrate_wu2015(
+    dataset: Wu2015,
+    model: Any = None,
+    *,
+    error_model: Any = "joint-placement",
+    method: str = "lm",
+    compliance: Any = None,
+    robust: Any = None,
+    offsets: str = "zero-point",
+) -> Wu2015Evaluation:
+    """Calibrate on the 36 calibration poses and evaluate on the 40 test points.
+
+    ``model``: default the bundled ``abb-irb120``. ``error_model``: kind or
+    :class:`~kinecal.calib.error_model.ErrorModelOptions`. ``compliance``: a
+    :class:`~kinecal.calib.compliance.ComplianceOptions` (None: off). ``robust``: a
+    :class:`~kinecal.calib.robust.RobustOptions` or True for the defaults (None: plain solve).
+    ``offsets``: how the test markers' offsets are obtained (:func:`held_out_marker_offsets`).
+    """
+    import pinocchio as pin
+
+    from . import robots
+    from .compliance import compliance_report, with_compliance
+    from .error_model import ErrorModelOptions
+    from .identify import solve
+    from .problem import build_problem
+    from .robust import RobustOptions, robust_fit
+
+    mdl = robots.load("abb-irb120") if model is None else model
+    base = build_problem(mdl, dataset.calibration, error_model=error_model)
+    problem: Any = with_compliance(base, compliance)
+    fit = None
+    if robust:
+        fit = robust_fit(problem, robust if isinstance(robust, RobustOptions) else None)
+        result = fit.result
+        x = np.asarray(fit.x)
+    else:
+        result = solve(problem, method)
+        x = np.asarray(result.x)
+    opts = error_model if isinstance(error_model, ErrorModelOptions) else None
+    kind = opts.kind if opts is not None else error_model
+    geometry_fixed = build_problem(
+        mdl,
+        dataset.calibration,
+        error_model=ErrorModelOptions(kind=kind, fixed=("dh", "joint")),
+    )
+    reg = solve(geometry_fixed, "lm")
+    T = np.asarray(problem.T_tracker_base(x))
+    D = np.linalg.solve(dataset.T_tracker_base_measured, T)
+    delta = (
+        float(np.linalg.norm(D[:3, 3]) * 1e3),
+        float(np.degrees(np.linalg.norm(pin.log3(D[:3, :3])))),
+    )
+    return Wu2015Evaluation(
+        before=nominal_test_errors(dataset, mdl),
+        registered=evaluate_test_points(
+            dataset,
+            geometry_fixed,
+            np.asarray(reg.x),
+            mode=offsets,
+            label="nominal geometry, fitted registration and markers",
+        ),
+        after=evaluate_test_points(dataset, problem, x, mode=offsets, label="calibrated"),
+        result=result,
+        robust=fit,
+        compliance=compliance_report(result) if compliance is not None else (),
+        registration_delta=delta,
+        test_offsets=held_out_marker_offsets(dataset, problem, x, mode=offsets),
+        offsets_mode=offsets,
+    )

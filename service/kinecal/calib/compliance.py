@@ -1,0 +1,585 @@
+"""Joint compliance: a non-geometric error term identified with the geometry (issue 7, item 4).
+
+Off by default. When asked for, every chosen joint ``i`` gets one compliance ``c_i``
+(rad/(N·m) for a revolute joint, m/N for a prismatic one; the stiffness is ``1/c_i``) and the
+joint deflects in proportion to the gravity torque it holds::
+
+    q_effective = q − c ⊙ τ_g(q)          (only the chosen joints)
+
+``τ_g(q)`` (N·m / N) is the generalised gravity of Pinocchio
+(:func:`pinocchio.computeGeneralizedGravity`, the torque the motors exert to hold the arm
+still), computed
+
+* from the URDF's ``<inertial>`` elements (``source="urdf"``): the full URDF model, gravity
+  ``gravity`` (m/s², base frame) turned into the URDF root frame;
+* from a user-given load (``source="payload"``): a point mass ``Payload.mass`` (kg) at
+  ``Payload.com`` (m, tool frame), e.g. when the URDF has no inertias or the tool dominates;
+* or both (``source="urdf+payload"``).
+
+A spring of stiffness k between motor and link holding ``τ_g`` lets the link sag by ``τ_g / k``
+against the motor's reading, hence the minus sign; a physically sensible fit has ``c ≥ 0``
+(reported, not enforced).
+
+Integration: :func:`with_compliance` wraps a :class:`~kinecal.calib.problem.CalibrationProblem`
+in a :class:`CompliantProblem` that satisfies the same interface (residuals, analytic Jacobian,
+batch, predict, apply, ...), its parameter vector being the geometric one followed by the
+compliances (group ``"compliance"``). The geometry export (``apply``) stays geometric; the
+compliances are reported separately by :func:`compliance_report`. ``τ_g`` is evaluated with the
+nominal model at the commanded q (the deflection changes it by a negligible second-order term).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal, cast
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from .error_model import ParameterSpec
+from .errors import InvalidInput, NotIdentifiable
+from .identifiability import Identifiability, analyze
+from .model import RobotModel
+from .problem import CalibrationProblem
+
+Array = NDArray[np.float64]
+Source = Literal["urdf", "payload", "urdf+payload"]
+SOURCES: tuple[str, ...] = ("urdf", "payload", "urdf+payload")
+STANDARD_GRAVITY = 9.80665
+#: Column scale of a compliance: the value that deflects the joint by 1 mrad (1 mm for a
+#: prismatic joint) at the largest gravity torque of the training poses.
+DEFLECTION_SCALE = 1e-3
+#: PSO box half-width: ±20 mrad (±20 mm) of deflection at the largest torque.
+DEFLECTION_BOX = 20e-3
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A point load: ``mass`` (kg) at ``com`` (3,) in the tool frame (m)."""
+
+    mass: float
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mass) and self.mass > 0):
+            raise InvalidInput("payload mass must be > 0 (kg)", loc=["compliance", "payload"])
+        com = tuple(float(v) for v in self.com)
+        if len(com) != 3 or not all(math.isfinite(v) for v in com):
+            raise InvalidInput(
+                "payload com must be 3 finite numbers (m, tool frame)",
+                loc=["compliance", "payload", "com"],
+            )
+        object.__setattr__(self, "com", com)
+
+
+@dataclass(frozen=True)
+class ComplianceOptions:
+    """Which joints are compliant and where their load comes from (module docstring).
+
+    ``joints``: joint names (empty: compliance off, the default). ``source``: ``"urdf"``,
+    ``"payload"`` or ``"urdf+payload"`` (default: ``"payload"`` when a payload is given, else
+    ``"urdf"``). ``gravity``: (3,) m/s² in the robot base frame (default 9.80665 m/s² along −z).
+    """
+
+    joints: tuple[str, ...] = ()
+    source: Source | None = None
+    payload: Payload | None = None
+    gravity: tuple[float, float, float] = (0.0, 0.0, -STANDARD_GRAVITY)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "joints", tuple(str(j) for j in self.joints))
+        if len(set(self.joints)) != len(self.joints):
+            raise InvalidInput("compliance joints repeat", loc=["compliance", "joints"])
+        if self.source is not None and self.source not in SOURCES:
+            raise InvalidInput(
+                f"compliance source must be one of {list(SOURCES)}", loc=["compliance", "source"]
+            )
+        if self.resolved_source in ("payload", "urdf+payload") and self.payload is None:
+            raise InvalidInput(
+                "compliance source 'payload' needs a payload (mass, com)",
+                loc=["compliance", "payload"],
+            )
+        g = tuple(float(v) for v in self.gravity)
+        if len(g) != 3 or not all(math.isfinite(v) for v in g) or not any(g):
+            raise InvalidInput(
+                "gravity must be 3 finite numbers, not all zero (m/s², base frame)",
+                loc=["compliance", "gravity"],
+            )
+        object.__setattr__(self, "gravity", g)
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.joints)
+
+    @property
+    def resolved_source(self) -> str:
+        if self.source is not None:
+            return self.source
+        return "payload" if self.payload is not None else "urdf"
+
+
+# --------------------------------------------------------------------------------------------
+# gravity torques
+
+
+def _urdf_gravity(model: RobotModel, Q: Array, g_base: Array) -> Array:
+    try:
+        full = pin.buildModelFromXML(model.urdf)
+    except Exception as exc:  # pinocchio raises plain exceptions on parse problems
+        raise InvalidInput(
+            f"Pinocchio cannot build the URDF for gravity torques: {exc}", loc=["compliance"]
+        ) from None
+    total = float(sum(inertia.mass for inertia in full.inertias))
+    if not total > 0:
+        raise InvalidInput(
+            f"robot {model.name!r}: the URDF has no inertias (total mass 0), so gravity torques "
+            "cannot be computed from it; give a payload (source='payload')",
+            loc=["compliance", "source"],
+        )
+    data = full.createData()
+    q_neutral = pin.neutral(full)
+    pin.framesForwardKinematics(full, data, q_neutral)
+    if not full.existFrame(model.base_frame):
+        raise InvalidInput(
+            f"base frame {model.base_frame!r} is not in the URDF model", loc=["compliance"]
+        )
+    R_world_base = data.oMf[full.getFrameId(model.base_frame)].rotation
+    full.gravity = pin.Motion(np.asarray(R_world_base @ g_base), np.zeros(3))
+    slots = []
+    for name in model.joint_names:
+        if not full.existJointName(name):
+            raise InvalidInput(f"joint {name!r} is not in the URDF model", loc=["compliance"])
+        jm = full.joints[full.getJointId(name)]
+        slots.append((jm.idx_q, jm.nq, jm.idx_v))
+    out = np.empty(Q.shape)
+    for r, q in enumerate(Q):
+        qf = q_neutral.copy()
+        for i, (iq, nq, _) in enumerate(slots):
+            if nq == 2:  # continuous joint: (cos, sin)
+                qf[iq], qf[iq + 1] = math.cos(q[i]), math.sin(q[i])
+            else:
+                qf[iq] = q[i]
+        tau = pin.computeGeneralizedGravity(full, data, qf)
+        out[r] = [tau[iv] for _, _, iv in slots]
+    return out
+
+
+def _payload_gravity(model: RobotModel, Q: Array, payload: Payload, g_base: Array) -> Array:
+    pm = pin.Model(model.pin_model)
+    T = np.asarray(model.T_last_tool)
+    com_joint = T[:3, :3] @ np.asarray(payload.com) + T[:3, 3]
+    pm.appendBodyToJoint(
+        model.n_dof, pin.Inertia(payload.mass, com_joint, np.zeros((3, 3))), pin.SE3.Identity()
+    )
+    pm.gravity = pin.Motion(np.asarray(g_base, dtype=float), np.zeros(3))
+    data = pm.createData()
+    return np.array([pin.computeGeneralizedGravity(pm, data, q) for q in Q])
+
+
+def gravity_torques(model: RobotModel, q: ArrayLike, options: ComplianceOptions) -> Array:
+    """Generalised gravity ``τ_g`` (N, n) in N·m (revolute) / N (prismatic) at q (N, n)."""
+    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    if Q.shape[1] != model.n_dof:
+        raise InvalidInput(f"q must have {model.n_dof} columns", loc=["q"])
+    g = np.asarray(options.gravity, dtype=float)
+    src = options.resolved_source
+    tau = np.zeros(Q.shape)
+    if src in ("urdf", "urdf+payload"):
+        tau += _urdf_gravity(model, Q, g)
+    if src in ("payload", "urdf+payload"):
+        assert options.payload is not None
+        tau += _payload_gravity(model, Q, options.payload, g)
+    return tau
+
+
+# --------------------------------------------------------------------------------------------
+# the wrapped problem
+
+
+@dataclass(frozen=True, eq=False)
+class CompliantProblem:
+    """A calibration problem with joint compliances appended to its parameters.
+
+    Same interface as :class:`~kinecal.calib.problem.CalibrationProblem`; ``x (P + c,)`` is
+    the base problem's vector followed by one compliance per joint of ``options.joints``.
+    """
+
+    base: CalibrationProblem
+    options: ComplianceOptions
+    joint_index: tuple[int, ...]
+    torques: Array  # (m, c) gravity torque of the compliant joints at the training poses
+    parameters: tuple[ParameterSpec, ...]
+    x0: Array
+    free: NDArray[np.bool_]
+    lower: Array
+    upper: Array
+    scales: Array
+    identifiability: Identifiability
+    warnings: tuple[str, ...]
+    _flat: NDArray[np.int64] = field(repr=False)
+
+    # ------------------------------------------------------------------ delegated facts
+    @property
+    def model(self) -> RobotModel:
+        return self.base.model
+
+    @property
+    def measurements(self) -> Any:
+        return self.base.measurements
+
+    @property
+    def validation(self) -> Any:
+        return self.base.validation
+
+    @property
+    def error_model(self) -> Any:
+        return self.base.error_model
+
+    @property
+    def weights(self) -> Array:
+        return self.base.weights
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.parameters)
+
+    @property
+    def n_geometric(self) -> int:
+        return self.base.n_parameters
+
+    @property
+    def n_poses(self) -> int:
+        return self.base.n_poses
+
+    @property
+    def n_measurement_residuals(self) -> int:
+        return self.base.n_measurement_residuals
+
+    @property
+    def n_residuals(self) -> int:
+        return self.base.n_residuals
+
+    @property
+    def row_pose(self) -> NDArray[np.int64]:
+        return self.base.row_pose
+
+    @property
+    def row_marker(self) -> NDArray[np.int64]:
+        return self.base.row_marker
+
+    @property
+    def row_axis(self) -> NDArray[np.int64]:
+        return self.base.row_axis
+
+    # ------------------------------------------------------------------ helpers
+    def split(self, x: ArrayLike) -> tuple[Array, Array]:
+        """(geometric x (P,), compliances (c,))."""
+        xa = np.asarray(x, dtype=float)
+        if xa.shape != (self.n_parameters,):
+            raise InvalidInput(
+                f"x must have shape ({self.n_parameters},), got {xa.shape}", loc=["x"]
+            )
+        return xa[: self.n_geometric], xa[self.n_geometric :]
+
+    def compliances(self, x: ArrayLike) -> Array:
+        """(c,) compliances rad/(N·m) (m/N for prismatic joints) at x."""
+        return self.split(x)[1].copy()
+
+    def effective_q(self, x: ArrayLike, q: ArrayLike, torques: Array | None = None) -> Array:
+        """Joint values after the deflection, q (N, n) → (N, n), rad / m."""
+        _, c = self.split(x)
+        Q = np.array(np.atleast_2d(np.asarray(q, dtype=float)))
+        tau = (
+            gravity_torques(self.model, Q, self.options)[:, list(self.joint_index)]
+            if torques is None
+            else torques
+        )
+        Q[:, list(self.joint_index)] -= tau * c[None, :]
+        return Q
+
+    def _shifted(self, x: ArrayLike) -> tuple[CalibrationProblem, Array]:
+        """The base problem at the deflected training joint values, and the geometric x."""
+        xb, _ = self.split(x)
+        q_eff = self.effective_q(x, self.base.measurements.q, self.torques)
+        return self.base.at_joint_values(q_eff), xb
+
+    def joint_axes(self, x: ArrayLike, q: ArrayLike) -> tuple[Array, Array]:
+        """Axis points and directions of every joint in the measurement frame at ``q`` (N, n)
+        of the corrected model: ``(o (N, n, 3) m, w (N, n, 3) unit)``."""
+        xb, _ = self.split(x)
+        Q = np.atleast_2d(np.asarray(q, dtype=float))
+        placements, _ = self.base.error_model.placements(xb)
+        N = Q.shape[0]
+        T = np.broadcast_to(np.asarray(self.base.T_tracker_base(xb)), (N, 4, 4)).copy()
+        o = np.empty((N, self.model.n_dof, 3))
+        w = np.empty((N, self.model.n_dof, 3))
+        for i, (Pi, joint) in enumerate(zip(placements, self.model.joints, strict=True)):
+            T = T @ np.asarray(Pi)
+            axis = np.asarray(joint.axis, dtype=float)
+            o[:, i] = T[:, :3, 3]
+            w[:, i] = T[:, :3, :3] @ axis
+            M = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+            if joint.kind == "prismatic":
+                M[:, :3, 3] = Q[:, i, None] * axis
+            else:
+                K = np.array(
+                    [[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]]
+                )
+                s, c = np.sin(Q[:, i])[:, None, None], np.cos(Q[:, i])[:, None, None]
+                M[:, :3, :3] = np.eye(3) + s * K + (1 - c) * (K @ K)
+            T = T @ M
+        return o, w
+
+    # ------------------------------------------------------------------ evaluation
+    def predict(self, x: ArrayLike, q: ArrayLike | None = None) -> Array:
+        """(N, k, 3) marker positions in the measurement frame, m (default: training poses)."""
+        xb, _ = self.split(x)
+        Q = self.base.measurements.q if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+        if Q.shape[1] != self.model.n_dof:
+            raise InvalidInput(f"q must have {self.model.n_dof} columns", loc=["q"])
+        torques = self.torques if q is None else None
+        return self.base.predict(xb, self.effective_q(x, Q, torques))
+
+    def residuals(self, x: ArrayLike, *, weighted: bool = False) -> Array:
+        """(R,) model − measured (m), the base problem's rows (ridge rows last)."""
+        shifted, xb = self._shifted(x)
+        return shifted.residuals(xb, weighted=weighted)
+
+    def jacobian(self, x: ArrayLike, *, weighted: bool = False) -> Array:
+        """(R, P + c) analytic Jacobian; compliance columns ``−τ_i · ∂p/∂q_i`` with
+        ``∂p/∂q_i = w_i × (p − o_i)`` (revolute) or ``w_i`` (prismatic) at the deflected q."""
+        shifted, xb = self._shifted(x)
+        Jg = shifted.jacobian(xb)
+        q_eff = self.effective_q(x, self.base.measurements.q, self.torques)
+        p = shifted.predict(xb)  # (m, k, 3) at the deflected joints
+        o, w = self.joint_axes(x, q_eff)
+        m, k = p.shape[:2]
+        Jc = np.empty((m, k, 3, len(self.joint_index)))
+        for col, i in enumerate(self.joint_index):
+            wi = np.broadcast_to(w[:, i, None, :], (m, k, 3))
+            prismatic = self.model.kinds[i] == "prismatic"
+            dp = wi if prismatic else np.cross(wi, p - o[:, i, None, :])
+            Jc[..., col] = -self.torques[:, col, None, None] * dp
+        Jc_rows = Jc.reshape(m * k * 3, -1)[self._flat]
+        n_meas = self.base.n_measurement_residuals
+        if Jg.shape[0] > n_meas:
+            Jc_rows = np.vstack([Jc_rows, np.zeros((Jg.shape[0] - n_meas, Jc.shape[3]))])
+        J = np.hstack([Jg, Jc_rows])
+        if weighted:
+            J = J * self.weights[:, None]
+        return J
+
+    def residuals_batch(self, X: ArrayLike, *, weighted: bool = False) -> Array:
+        """(S, R) residuals of a swarm. The deflection changes q per particle, so the
+        particles are evaluated one after the other (each vectorised over the poses)."""
+        Xa = np.atleast_2d(np.asarray(X, dtype=float))
+        return np.stack([self.residuals(x, weighted=weighted) for x in Xa])
+
+    def cost(self, x: ArrayLike) -> float:
+        """Eq 9: mean over poses of the weighted squared error norm (m²)."""
+        r = self.residuals(x, weighted=True)
+        return float(r @ r) / self.n_poses
+
+    def cost_batch(self, X: ArrayLike) -> Array:
+        R = self.residuals_batch(X, weighted=True)
+        return np.einsum("sr,sr->s", R, R) / self.n_poses
+
+    # ------------------------------------------------------------------ corrected pieces
+    def apply(self, x: ArrayLike) -> RobotModel:
+        """The geometrically corrected robot (compliance is not part of the URDF)."""
+        return self.base.apply(self.split(x)[0])
+
+    def T_tracker_base(self, x: ArrayLike) -> Array:
+        return self.base.T_tracker_base(self.split(x)[0])
+
+    def marker_offsets(self, x: ArrayLike) -> Array:
+        return self.base.marker_offsets(self.split(x)[0])
+
+
+def with_compliance(
+    problem: CalibrationProblem, options: ComplianceOptions | None
+) -> CalibrationProblem | CompliantProblem:
+    """``problem`` with compliance parameters for ``options.joints`` (unchanged when off)."""
+    if options is None or not options.enabled:
+        return problem
+    model = problem.model
+    unknown = [j for j in options.joints if j not in model.joint_names]
+    if unknown:
+        raise InvalidInput(
+            f"compliance joints {unknown} are not joints of {model.name!r} "
+            f"{list(model.joint_names)}",
+            loc=["compliance", "joints"],
+        )
+    index = tuple(model.joint_names.index(j) for j in options.joints)
+    tau_all = gravity_torques(model, problem.measurements.q, options)
+    tau = np.ascontiguousarray(tau_all[:, list(index)])
+    peak = np.max(np.abs(tau), axis=0)
+    dead = [options.joints[i] for i in np.flatnonzero(peak < 1e-9)]
+    if dead:
+        raise NotIdentifiable(
+            f"gravity torque of joint(s) {dead} is zero on every training pose (vertical axis, "
+            "or no mass beyond them): their compliance has no effect",
+            loc=["compliance", "joints"],
+        )
+    specs = []
+    for j, i, pk in zip(options.joints, index, peak, strict=True):
+        prismatic = model.kinds[i] == "prismatic"
+        specs.append(
+            ParameterSpec(
+                name=f"{j}.compliance",
+                group=cast(Any, "compliance"),
+                unit=cast(Any, "m/N" if prismatic else "rad/(N*m)"),
+                nominal=0.0,
+                scale=DEFLECTION_SCALE / float(pk),
+                link=i + 1,
+                note=f"deflection = -compliance × gravity torque ({options.resolved_source}); "
+                f"largest training torque {pk:.4g} {'N' if prismatic else 'N*m'}",
+            )
+        )
+    params = tuple(problem.parameters) + tuple(specs)
+    c = len(specs)
+    ms = problem.measurements
+    k = ms.n_markers
+    flat = (problem.row_pose * k + problem.row_marker) * 3 + problem.row_axis
+    scales = np.concatenate([problem.scales, [s.scale for s in specs]])
+    half = DEFLECTION_BOX / peak
+    x0 = np.concatenate([problem.x0, np.zeros(c)])
+    stub = CompliantProblem(
+        base=problem,
+        options=options,
+        joint_index=index,
+        torques=tau,
+        parameters=params,
+        x0=x0,
+        free=np.concatenate([problem.free, np.ones(c, dtype=bool)]),
+        lower=np.concatenate([problem.lower, -half]),
+        upper=np.concatenate([problem.upper, half]),
+        scales=scales,
+        identifiability=problem.identifiability,
+        warnings=problem.warnings,
+        _flat=np.asarray(flat, dtype=np.int64),
+    )
+    # identifiability of the geometry and the compliances together, at x0
+    J0 = stub.jacobian(x0, weighted=True)[: problem.n_measurement_residuals]
+    candidates = np.concatenate([problem.free, np.ones(c, dtype=bool)])
+    info, ident = analyze(
+        J0,
+        scales,
+        [p.name for p in params],
+        candidates,
+        n_poses=ms.n_poses,
+        rtol=problem.options.rank_rtol,
+    )
+    warnings = list(problem.warnings)
+    lost = [p.name for p, a, b in zip(params, candidates, ident, strict=True) if a and not b]
+    if lost:
+        warnings.append(
+            f"with compliance, {lost} are not identifiable together with the rest; held at nominal"
+        )
+    for arr in (x0, stub.lower, stub.upper, scales, tau):
+        arr.flags.writeable = False
+    free = ident & candidates
+    free.flags.writeable = False
+    object.__setattr__(stub, "free", free)
+    object.__setattr__(stub, "identifiability", info)
+    object.__setattr__(stub, "warnings", tuple(dict.fromkeys(warnings)))
+    return stub
+
+
+# --------------------------------------------------------------------------------------------
+# report
+
+
+@dataclass(frozen=True)
+class JointCompliance:
+    """Identified compliance of one joint: ``compliance`` rad/(N·m) (m/N prismatic) and its
+    standard deviation, ``stiffness = 1/compliance`` (N·m/rad or N/m; None when ≤ 0),
+    the largest |deflection| over the training poses (rad or m) and the largest torque."""
+
+    joint: str
+    unit: str
+    compliance: float
+    std: float | None
+    stiffness: float | None
+    max_deflection: float
+    max_torque: float
+    identified: bool
+
+    def to_json(self) -> dict[str, Any]:
+        revolute = self.unit == "rad/(N*m)"
+        return {
+            "joint": self.joint,
+            "compliance": self.compliance,
+            "compliance_unit": self.unit,
+            "std": self.std,
+            "stiffness": self.stiffness,
+            "stiffness_unit": "N*m/rad" if revolute else "N/m",
+            "max_deflection": self.max_deflection * 1e3,
+            "max_deflection_unit": "mrad" if revolute else "mm",
+            "max_torque": self.max_torque,
+            "max_torque_unit": "N*m" if revolute else "N",
+            "identified": self.identified,
+        }
+
+
+def compliance_report(result: Any) -> tuple[JointCompliance, ...]:
+    """Per compliant joint of a result whose problem is a :class:`CompliantProblem`
+    (an empty tuple otherwise)."""
+    problem = getattr(result, "problem", None)
+    while problem is not None and not isinstance(problem, CompliantProblem):
+        problem = getattr(problem, "base", None)  # e.g. a robust fit's masked problem
+    if not isinstance(problem, CompliantProblem):
+        return ()
+    c = problem.compliances(result.x)
+    out = []
+    by_name = {p.name: p for p in result.parameters}
+    for col, (j, _) in enumerate(zip(problem.options.joints, problem.joint_index, strict=True)):
+        pr = by_name[f"{j}.compliance"]
+        tau = problem.torques[:, col]
+        value = float(c[col])
+        out.append(
+            JointCompliance(
+                joint=j,
+                unit=pr.unit,
+                compliance=value,
+                std=pr.std,
+                stiffness=1.0 / value if value > 0 else None,
+                max_deflection=float(np.max(np.abs(value * tau))),
+                max_torque=float(np.max(np.abs(tau))),
+                identified=bool(pr.estimated),
+            )
+        )
+    return tuple(out)
+
+
+def compliance_options_from_dict(data: Any) -> ComplianceOptions:
+    """:class:`ComplianceOptions` from a JSON-like mapping (``payload`` as
+    ``{"mass_kg", "com_m"}``); unknown keys are an :class:`InvalidInput`."""
+    if data is None:
+        return ComplianceOptions()
+    if not isinstance(data, dict):
+        raise InvalidInput("compliance options must be an object", loc=["compliance"])
+    allowed = {"joints", "source", "payload", "gravity"}
+    extra = sorted(set(data) - allowed)
+    if extra:
+        raise InvalidInput(f"unknown compliance option(s) {extra}", loc=["compliance", extra[0]])
+    payload = data.get("payload")
+    if payload is not None:
+        if not isinstance(payload, dict) or "mass_kg" not in payload:
+            raise InvalidInput(
+                "payload must be {'mass_kg': ..., 'com_m': [x, y, z]}",
+                loc=["compliance", "payload"],
+            )
+        payload = Payload(float(payload["mass_kg"]), tuple(payload.get("com_m", (0, 0, 0))))
+    kwargs: dict[str, Any] = {"joints": tuple(data.get("joints", ())), "payload": payload}
+    if "source" in data:
+        kwargs["source"] = data["source"]
+    if "gravity" in data:
+        kwargs["gravity"] = tuple(data["gravity"])
+    return ComplianceOptions(**kwargs)

@@ -1,0 +1,495 @@
+"""The robust fit of real data: a robust loss, then re-weighting with outlier flags (issue 7).
+
+No hand-made exclusion list is needed. :func:`robust_fit` runs:
+
+1. **Robust loss.** The solver with a soft-L1 (or Huber) loss (``LMOptions.loss``, IRLS inside
+   the solvers' LM), so a few blunders cannot drag the fit: ``x₁``.
+2. **Re-weighting with flags.** At the current fit every measured point (pose, marker) gets its
+   error norm ``u`` (σ-weighted when the set carries σ) *studentised* by its leverage ``h`` (the
+   mean diagonal of the hat matrix over its three rows): ``û = u / √(1 − h)`` for a point in the
+   fit, ``û = u / √(1 + h)`` for an excluded one (a prediction). The robust scale is
+   ``s = median(û of the points in the fit) / 1.5382`` (1.5382 = median of χ₃, so ``s`` estimates
+   the per-axis σ the way 1.4826·MAD does for one axis) and the threshold is ``τ = k · s``
+   (``threshold_k`` = 5 by default: a Gaussian point exceeds it with probability 1.5e-5) unless
+   an absolute ``threshold`` is given. Points with ``û > τ`` are flagged; a pose is an outlier
+   *pose* when more than ``pose_fraction`` (½) of its seen markers are flagged (a bad joint
+   reading moves every marker), otherwise its flagged markers are outlier *points*. Outlier poses
+   and points get weight 0 and the plain least-squares fit is redone on the rest.
+3. **Re-admission.** Step 2 is repeated on *all* points (the excluded ones as predictions) until
+   the flags no longer change; anything flagged by the robust stage that fits the converged model
+   is re-admitted and listed as such.
+
+The final solve is an ordinary :func:`~kinecal.calib.identify.solve` on a
+:class:`MaskedProblem` (the same problem with the flagged points removed), so its
+:class:`~kinecal.calib.result.CalibrationResult` is complete; :class:`RobustFit` adds the flags,
+each with its error (m), the scale and threshold, and the statistics of all points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InvalidInput
+from .identify import METHODS, solve
+from .identify.base import Problem, residual_layout
+from .measurements import MeasurementSet
+from .result import CalibrationResult
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+CHI3_MEDIAN = 1.5382
+LOSSES = ("soft-l1", "huber")
+
+
+@dataclass(frozen=True)
+class RobustOptions:
+    """Options of :func:`robust_fit` (defaults documented in the module docstring).
+
+    ``method`` / ``solver_options``: the identifier of every solve (default ``"lm"``; options as
+    its dataclass or a mapping, the loss fields are set here). ``loss``: ``"soft-l1"`` or
+    ``"huber"`` for step 1; ``loss_k``: its threshold in robust scales. ``threshold_k``: flag
+    points with studentised error > ``threshold_k`` × robust scale; ``threshold``: an absolute
+    threshold instead (m without σ, σ-units with σ). ``pose_fraction``: a pose is an outlier
+    when more than this fraction of its seen markers are flagged. ``max_rounds``: re-weighting
+    rounds (flags stable earlier in practice).
+    """
+
+    method: str = "lm"
+    solver_options: Any = None
+    loss: str = "soft-l1"
+    loss_k: float = 3.0
+    threshold_k: float = 5.0
+    threshold: float | None = None
+    pose_fraction: float = 0.5
+    max_rounds: int = 10
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        def bad(name: str, msg: str) -> InvalidInput:
+            return InvalidInput(f"option {name!r}: {msg}", loc=["options", name])
+
+        if self.method not in METHODS:
+            raise bad("method", f"must be one of {sorted(METHODS)}")
+        if self.loss not in LOSSES:
+            raise bad("loss", f"must be one of {list(LOSSES)}")
+        if not (math.isfinite(self.loss_k) and self.loss_k > 0):
+            raise bad("loss_k", "must be > 0")
+        if not (math.isfinite(self.threshold_k) and self.threshold_k > 0):
+            raise bad("threshold_k", "must be > 0")
+        if self.threshold is not None and not (
+            math.isfinite(self.threshold) and self.threshold > 0
+        ):
+            raise bad("threshold", "must be a positive number or null")
+        if not 0 <= self.pose_fraction < 1:
+            raise bad("pose_fraction", "must be in [0, 1)")
+        if self.max_rounds < 1:
+            raise bad("max_rounds", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class FlaggedPose:
+    """An outlier pose: its id and index, the error norm of each seen marker (m), and the
+    markers flagged."""
+
+    pose_id: str
+    index: int
+    errors: dict[str, float]
+    markers: tuple[str, ...]
+
+    @property
+    def error(self) -> float:
+        """Largest error norm of the pose's markers (m)."""
+        return max(self.errors.values())
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "pose_id": self.pose_id,
+            "error_mm": self.error * 1e3,
+            "errors_mm": {k: v * 1e3 for k, v in self.errors.items()},
+            "markers": list(self.markers),
+        }
+
+
+@dataclass(frozen=True)
+class FlaggedPoint:
+    """An outlier (pose, marker) in an otherwise good pose: error norm (m) and the studentised
+    error in robust scales."""
+
+    pose_id: str
+    index: int
+    marker: str
+    error: float
+    score: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "pose_id": self.pose_id,
+            "marker": self.marker,
+            "error_mm": self.error * 1e3,
+            "score": self.score,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class RobustFit:
+    """Outcome of :func:`robust_fit`.
+
+    ``result``: the final solve on the inliers (its problem is a :class:`MaskedProblem`).
+    ``problem``: the full problem; ``x (P,)`` the final parameters. ``outlier_poses`` /
+    ``outlier_points``: what was flagged, with errors. ``excluded (m, k)``: points left out of the
+    final fit. ``readmitted``: ``"pose/marker"`` flagged by the robust-loss stage and re-admitted.
+    ``scale`` (per-axis, m or σ-units) and ``threshold`` (same unit) of the last round;
+    ``errors (m, k)``: error norm of every point at ``x`` (m, NaN where unseen);
+    ``rounds``; ``stable``: the flags stopped changing within ``max_rounds``.
+    """
+
+    result: CalibrationResult
+    problem: Problem
+    x: FloatArray
+    outlier_poses: tuple[FlaggedPose, ...]
+    outlier_points: tuple[FlaggedPoint, ...]
+    excluded: BoolArray
+    readmitted: tuple[str, ...]
+    scale: float
+    threshold: float
+    weighted: bool
+    errors: FloatArray
+    rounds: int
+    stable: bool
+
+    @property
+    def outlier_pose_ids(self) -> tuple[str, ...]:
+        return tuple(p.pose_id for p in self.outlier_poses)
+
+    def to_json(self) -> dict[str, Any]:
+        unit = 1.0 if self.weighted else 1e3
+        inl = self.errors[~self.excluded & np.isfinite(self.errors)]
+        return {
+            "method": self.result.method,
+            "status": self.result.status,
+            "outlier_poses": [p.to_json() for p in self.outlier_poses],
+            "outlier_points": [p.to_json() for p in self.outlier_points],
+            "readmitted": list(self.readmitted),
+            "scale": self.scale * unit,
+            "threshold": self.threshold * unit,
+            "scale_unit": "sigma" if self.weighted else "mm",
+            "rounds": self.rounds,
+            "stable": self.stable,
+            "inliers": {
+                "count": int(inl.size),
+                "mean_mm": float(inl.mean() * 1e3) if inl.size else None,
+                "max_mm": float(inl.max() * 1e3) if inl.size else None,
+            },
+        }
+
+
+class MaskedProblem:
+    """A problem with some measured points left out (``keep (m, k)`` False).
+
+    Everything is the base problem's, restricted to the residual rows of the kept points; its
+    ``measurements`` are the base set with the left-out points NaN, so per-pose residuals and
+    statistics of a result describe the points actually fitted.
+    """
+
+    def __init__(self, base: Problem, keep: BoolArray):
+        self.base = base
+        ms = base.measurements
+        pts = np.asarray(ms.points)
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != pts.shape[:2]:
+            raise InvalidInput(f"keep mask must be {pts.shape[:2]}, got {keep.shape}")
+        pose, marker = residual_layout(base)
+        measured = pose >= 0  # rows after the measured ones (ridge priors) have index -1
+        kept = np.where(measured, keep[np.maximum(pose, 0), np.maximum(marker, 0)], True)
+        if not (kept & measured).any():
+            raise InvalidInput("every measured point was left out", loc=["measurements"])
+        self._rows = np.flatnonzero(kept)
+        n_kept_meas = int((kept & measured).sum())
+        self.row_pose = pose[self._rows][:n_kept_meas]
+        self.row_marker = marker[self._rows][:n_kept_meas]
+        axis = getattr(base, "row_axis", None)
+        if axis is not None:
+            self.row_axis = np.asarray(axis)[self._rows[:n_kept_meas]]
+        self.n_measurement_residuals = n_kept_meas
+        self.n_residuals = int(self._rows.size)
+        masked = np.where(keep[:, :, None], pts, np.nan)
+        if isinstance(ms, MeasurementSet):
+            self.measurements: Any = dataclasses.replace(ms, points=_ro(masked))
+        else:  # pragma: no cover - every problem of kinecal carries a MeasurementSet
+            self.measurements = ms
+        self.keep = keep
+        self._weights = _ro(np.asarray(base.weights, dtype=float)[self._rows])
+        self._n_poses = max(1, pts.shape[0])
+
+    # delegated, unchanged
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.base, name)
+
+    @property
+    def parameters(self) -> Any:
+        return self.base.parameters
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.base.names
+
+    @property
+    def x0(self) -> FloatArray:
+        return self.base.x0
+
+    @property
+    def free(self) -> BoolArray:
+        return self.base.free
+
+    @property
+    def lower(self) -> FloatArray:
+        return self.base.lower
+
+    @property
+    def upper(self) -> FloatArray:
+        return self.base.upper
+
+    @property
+    def identifiability(self) -> Any:
+        return self.base.identifiability
+
+    @property
+    def validation(self) -> Any:
+        return self.base.validation
+
+    @property
+    def weights(self) -> FloatArray:
+        return self._weights
+
+    def residuals(self, x: FloatArray) -> FloatArray:
+        return np.asarray(self.base.residuals(x))[self._rows]
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        return np.asarray(self.base.jacobian(x))[self._rows]
+
+    def residuals_batch(self, X: FloatArray) -> FloatArray:
+        return np.asarray(self.base.residuals_batch(X))[:, self._rows]
+
+    def cost(self, x: FloatArray) -> float:
+        r = self.residuals(x) * self._weights
+        return float(r @ r) / self._n_poses
+
+    def cost_batch(self, X: FloatArray) -> FloatArray:
+        R = self.residuals_batch(X) * self._weights[None, :]
+        return np.einsum("sr,sr->s", R, R) / self._n_poses
+
+    def predict(self, x: FloatArray, q: FloatArray) -> FloatArray:
+        return np.asarray(self.base.predict(x, q))
+
+    def apply(self, x: FloatArray) -> Any:
+        return self.base.apply(x)
+
+    def T_tracker_base(self, x: FloatArray) -> FloatArray:
+        return np.asarray(self.base.T_tracker_base(x))
+
+    def marker_offsets(self, x: FloatArray) -> FloatArray:
+        return np.asarray(self.base.marker_offsets(x))
+
+
+def _ro(a: FloatArray) -> FloatArray:
+    a = np.ascontiguousarray(a)
+    a.flags.writeable = False
+    return a
+
+
+def point_scores(
+    problem: Problem, x: FloatArray, keep: BoolArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(u, û, e)`` per point ``(m, k)`` at ``x``: weighted error norm, studentised error
+    (module docstring; leverage from the points in ``keep``) and unweighted error norm (m).
+    NaN where a marker was not seen."""
+    ms = problem.measurements
+    m, k = np.asarray(ms.points).shape[:2]
+    pose, marker = residual_layout(problem)
+    w = np.asarray(problem.weights, dtype=float)
+    r = np.asarray(problem.residuals(x), dtype=float)
+    free = np.flatnonzero(np.asarray(problem.free, dtype=bool))
+    J = np.asarray(problem.jacobian(x), dtype=float)[:, free] * w[:, None]
+    measured = pose >= 0  # prior (ridge) rows: in the fit, belong to no point
+    rows_in = np.where(measured, keep[np.maximum(pose, 0), np.maximum(marker, 0)], True)
+    d = np.linalg.norm(J[rows_in], axis=0)
+    d = np.where(d > 0, d, 1.0)
+    Js = J / d
+    A = np.linalg.pinv(Js[rows_in].T @ Js[rows_in], rcond=1e-12, hermitian=True)
+    hdiag = np.einsum("rp,pq,rq->r", Js[measured], A, Js[measured])
+    pid = (pose * k + marker)[measured]
+    n = m * k
+    wr, rm = (w * r)[measured], r[measured]
+    u2 = np.bincount(pid, weights=wr**2, minlength=n)
+    e2 = np.bincount(pid, weights=rm**2, minlength=n)
+    cnt = np.bincount(pid, minlength=n)
+    h = np.bincount(pid, weights=hdiag, minlength=n) / np.maximum(cnt, 1)
+    seen = cnt > 0
+    inside = keep.reshape(-1)
+    factor = np.where(inside, np.sqrt(np.clip(1.0 - h, 1e-6, None)), np.sqrt(1.0 + h))
+    u = np.where(seen, np.sqrt(u2), np.nan)
+    uh = np.where(seen, np.sqrt(u2) / factor, np.nan)
+    e = np.where(seen, np.sqrt(e2), np.nan)
+    return u.reshape(m, k), uh.reshape(m, k), e.reshape(m, k)
+
+
+def _solver_options(opts: RobustOptions, robust: bool) -> Any:
+    cls, _ = METHODS[opts.method]
+    base = opts.solver_options
+    if base is None:
+        o = cls()
+    elif isinstance(base, Mapping):
+        from .identify import options_from_dict
+
+        o = options_from_dict(opts.method, base)
+    else:
+        o = base
+    if not hasattr(o, "loss"):
+        if robust:
+            raise InvalidInput(
+                f"method {opts.method!r} has no robust loss; use 'lm' or 'pso-lm'",
+                loc=["options", "method"],
+            )
+        return o
+    changes: dict[str, Any] = (
+        {"loss": opts.loss, "loss_k": opts.loss_k} if robust else {"loss": "linear"}
+    )
+    return dataclasses.replace(o, **changes)
+
+
+def _flags(
+    uh: FloatArray, seen: BoolArray, keep: BoolArray, opts: RobustOptions
+) -> tuple[BoolArray, BoolArray, float, float]:
+    """(point flags (m,k), pose flags (m,), scale, threshold) from studentised errors."""
+    inside = uh[keep & seen]
+    scale = float(np.median(inside)) / CHI3_MEDIAN if inside.size else 0.0
+    scale = scale if scale > 0 else float(np.finfo(float).tiny)
+    tau = opts.threshold if opts.threshold is not None else opts.threshold_k * scale
+    point = seen & (np.nan_to_num(uh, nan=0.0) > tau)
+    n_seen = seen.sum(axis=1)
+    pose = point.sum(axis=1) > opts.pose_fraction * np.maximum(n_seen, 1)
+    return point, pose, scale, tau
+
+
+def robust_fit(
+    problem: Problem,
+    options: RobustOptions | None = None,
+    *,
+    progress: Any = None,
+    cancel: Any = None,
+) -> RobustFit:
+    """Robust calibration of ``problem`` with outlier flags and re-admission (module docs)."""
+    opts = options or RobustOptions()
+    ms = problem.measurements
+    pts = np.asarray(ms.points)
+    seen = ~np.isnan(pts[:, :, 0])
+    k = seen.shape[1]
+    first = solve(
+        problem,
+        opts.method,
+        _solver_options(opts, robust=True),
+        progress=progress,
+        cancel=cancel,
+        seed=opts.seed,
+    )
+    x = np.asarray(first.x, dtype=float)
+    keep_all = seen.copy()
+    _, uh, _ = point_scores(problem, x, keep_all)
+    point, pose, scale, tau = _flags(uh, seen, keep_all, opts)
+    robust_flagged = {
+        (i, j) for i, j in zip(*np.nonzero(point | pose[:, None] & seen), strict=True)
+    }
+    linear = _solver_options(opts, robust=False)
+    history: list[tuple[frozenset[tuple[int, int]], frozenset[int]]] = []
+    result: CalibrationResult | None = None
+    keep = seen & ~point & ~pose[:, None]
+    stable = False
+    rounds = 0
+    for rounds in range(1, opts.max_rounds + 1):
+        target = MaskedProblem(problem, keep) if not keep[seen].all() else problem
+        result = solve(
+            target, opts.method, linear, progress=progress, cancel=cancel, seed=opts.seed
+        )
+        x = np.asarray(result.x, dtype=float)
+        _, uh, _ = point_scores(problem, x, keep)
+        point, pose, scale, tau = _flags(uh, seen, keep, opts)
+        new_keep = seen & ~point & ~pose[:, None]
+        state = (
+            frozenset((int(i), int(j)) for i, j in zip(*np.nonzero(point), strict=True)),
+            frozenset(int(i) for i in np.flatnonzero(pose)),
+        )
+        if np.array_equal(new_keep, keep):
+            stable = True
+            break
+        if state in history or rounds == opts.max_rounds:
+            # cycling between flag sets, or out of rounds: keep the last fit and its flags
+            break
+        history.append(state)
+        keep = new_keep
+    assert result is not None
+    x = np.asarray(result.x, dtype=float)
+    _, _, e = point_scores(problem, x, keep)
+    ids = tuple(ms.pose_ids)
+    markers = tuple(ms.markers)
+    out_poses = tuple(
+        FlaggedPose(
+            pose_id=ids[i],
+            index=int(i),
+            errors={markers[j]: float(e[i, j]) for j in range(k) if seen[i, j]},
+            markers=tuple(markers[j] for j in range(k) if point[i, j]),
+        )
+        for i in np.flatnonzero(pose)
+    )
+    out_points = tuple(
+        FlaggedPoint(
+            pose_id=ids[i],
+            index=int(i),
+            marker=markers[j],
+            error=float(e[i, j]),
+            score=float(uh[i, j] / scale),
+        )
+        for i, j in zip(*np.nonzero(point & ~pose[:, None]), strict=True)
+    )
+    excluded = seen & ~keep
+    readmitted = tuple(f"{ids[i]}/{markers[j]}" for i, j in sorted(robust_flagged) if keep[i, j])
+    x.flags.writeable = False
+    e.flags.writeable = False
+    excluded.flags.writeable = False
+    return RobustFit(
+        result=result,
+        problem=problem,
+        x=x,
+        outlier_poses=out_poses,
+        outlier_points=out_points,
+        excluded=excluded,
+        readmitted=readmitted,
+        scale=scale,
+        threshold=tau,
+        weighted=ms.sigma is not None,
+        errors=e,
+        rounds=rounds,
+        stable=stable,
+    )
+
+
+def inject_blunders(
+    points: FloatArray,
+    poses: Sequence[int],
+    size: float,
+    rng: np.random.Generator,
+) -> FloatArray:
+    """Copy of ``points (m, k, 3)`` with every marker of ``poses`` moved by ``size`` (m) in a
+    random direction (a blunder: wrong target, bumped tracker)."""
+    out = np.array(points, dtype=float)
+    for i in poses:
+        d = rng.normal(size=3)
+        out[i] += size * d / np.linalg.norm(d)
+    return out
