@@ -27,7 +27,7 @@ Internally the model is a *chain* of ``n + 1`` slots with the joint motions betw
     p_meas = P_0(x) · J_1(q_1) · P_1(x) · ... · J_n(q_n) · P_n(x) · p_tool_marker(x)
 
 every ``J_i`` a rotation about / translation along the local z axis, every ``P_i`` a product of
-:class:`Factor` s (constants, elementary rotations/translations carrying one parameter, or an
+:class:`Block` s (constants, a DH row carrying its (θ, d, a, α, β) parameters, or an
 ``exp6`` twist carrying six). The registration sits at the front of ``P_0``. This is what
 :mod:`kinecal.calib.residuals` evaluates fast, for one x or a whole swarm.
 """
@@ -135,22 +135,25 @@ class ParameterSpec:
     note: str = ""
 
 
-FactorKind = Literal["const", "rx", "ry", "rz", "tx", "ty", "tz", "exp6"]
+BlockKind = Literal["const", "dh", "exp6"]
 
 
 @dataclass(frozen=True, eq=False)
-class Factor:
-    """One factor of a chain slot.
+class Block:
+    """One block of a chain slot.
 
-    ``const``: the fixed transform ``T`` (4,4). ``rx|ry|rz`` / ``tx|ty|tz``: rotation about /
-    translation along a local axis by ``value + x[index[0]]`` (rad / m; no index: fixed value).
-    ``exp6``: ``exp6(x[index])`` with ``index`` the six parameter indices (v, ω).
+    ``const``: the fixed transform ``T`` (4,4).
+    ``dh``: one DH row without the joint motion, ``convention`` ``"standard"``
+    (``Rz(θ) Tz(d) Tx(a) Rx(α) Ry(β)``) or ``"modified"`` (``Rx(α) Tx(a) Ry(β) Rz(θ) Tz(d)``),
+    with values ``value + x[index]`` for (θ, d, a, α, β) (``index`` -1: held at ``value``).
+    ``exp6``: ``exp6(x[index])``, ``index`` the six parameter indices of (v, ω).
     """
 
-    kind: FactorKind
+    kind: BlockKind
     T: Array | None = None
     index: tuple[int, ...] = ()
-    value: float = 0.0
+    value: tuple[float, ...] = ()
+    convention: str = ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,13 +161,13 @@ class Chain:
     """The parametrised kinematic chain in measurement-frame coordinates.
 
     Attributes:
-        slots: ``n + 1`` tuples of factors, ``P_0 .. P_n``.
+        slots: ``n + 1`` tuples of blocks, ``P_0 .. P_n``.
         joint_kinds: n, ``"revolute"`` (rotation about local z) or ``"prismatic"`` (along z).
         marker_p0: (k, 3) marker guesses in the tool frame, m.
         marker_index: (k, 3) parameter index of each marker coordinate, -1 when held fixed.
     """
 
-    slots: tuple[tuple[Factor, ...], ...]
+    slots: tuple[tuple[Block, ...], ...]
     joint_kinds: tuple[str, ...]
     marker_p0: Array
     marker_index: NDArray[np.int64]
@@ -340,7 +343,7 @@ def build_error_model(
     """
     params: list[ParameterSpec] = []
     warnings: list[str] = []
-    slots: list[list[Factor]] = [[] for _ in range(model.n_dof + 1)]
+    slots: list[list[Block]] = [[] for _ in range(model.n_dof + 1)]
     T0 = np.eye(4) if T_tracker_base0 is None else np.array(T_tracker_base0, dtype=float)
 
     def new(
@@ -356,13 +359,13 @@ def build_error_model(
         return len(params) - 1
 
     # registration first (front of P_0)
-    slots[0].append(Factor("const", T=T0))
+    slots[0].append(Block("const", T=T0))
     if registration:
         idx = tuple(
             new(f"T_tracker_base.{c}", "registration", "m" if c[0] == "t" else "rad", 0.0)
             for c in ("tx", "ty", "tz", "rx", "ry", "rz")
         )
-        slots[0].append(Factor("exp6", index=idx))
+        slots[0].append(Block("exp6", index=idx))
 
     dh_rows: list[tuple[int, int, int, int, int]] = []
     if options.kind == "dh":
@@ -374,7 +377,7 @@ def build_error_model(
             )
         _check_dh_matches(model, table)
         n = table.n_dof
-        slots[0].append(Factor("const", T=np.asarray(table.T_base_first)))
+        slots[0].append(Block("const", T=np.asarray(table.T_base_first)))
         sin_tol = math.sin(options.parallel_tolerance)
         for i, j in enumerate(table.joints):
             r = i + 1
@@ -404,40 +407,29 @@ def build_error_model(
             ial = new(f"alpha{r}", "dh", "rad", j.alpha, r)
             dh_rows.append((it, id_, ia, ial, ib))
 
-            def ef(kind: FactorKind, v: float, pi: int) -> Factor:
-                return Factor(kind, index=(pi,) if pi >= 0 else (), value=float(v))
-
-            if table.convention == "standard":
-                # Rz(theta+q) Tz(d) Tx(a) Rx(alpha) Ry(beta); q on theta or d
-                tail = [ef("tx", j.a, ia), ef("rx", j.alpha, ial), ef("ry", j.beta, ib)]
-                if j.kind == "revolute":
-                    slots[r] += [ef("rz", j.theta, it), ef("tz", j.d, id_), *tail]
-                else:
-                    slots[i].append(ef("rz", j.theta, it))
-                    slots[r] += [ef("tz", j.d, id_), *tail]
-            else:
-                # Rx(alpha) Tx(a) Ry(beta) Rz(theta) [joint] Tz(d)
-                slots[i] += [
-                    ef("rx", j.alpha, ial),
-                    ef("tx", j.a, ia),
-                    ef("ry", j.beta, ib),
-                    ef("rz", j.theta, it),
-                ]
-                slots[r].insert(0, ef("tz", j.d, id_))
-        slots[n].append(Factor("const", T=np.asarray(table.T_last_tool)))
+            row = Block(
+                "dh",
+                index=(it, id_, ia, ial, ib),
+                value=(j.theta, j.d, j.a, j.alpha, j.beta),
+                convention=table.convention,
+            )
+            # standard: J_i(q) · Row_i (q on theta or d commutes with Rz(θ) Tz(d)): slot i;
+            # modified: Row_i · J_i(q) (Rz(q), Tz(q) commute with Rz(θ) Tz(d)): slot i-1.
+            slots[r if table.convention == "standard" else i].append(row)
+        slots[n].append(Block("const", T=np.asarray(table.T_last_tool)))
     else:
         prev_CT = np.eye(4)
         for i, cj in enumerate(model.joints):
             C = _axis_alignment(cj.axis)
-            slots[i].append(Factor("const", T=prev_CT @ np.asarray(cj.T_parent_joint)))
+            slots[i].append(Block("const", T=prev_CT @ np.asarray(cj.T_parent_joint)))
             idx = tuple(
                 new(f"{cj.name}.{c}", "joint", "m" if c[0] == "t" else "rad", 0.0, i + 1)
                 for c in ("tx", "ty", "tz", "rx", "ry", "rz")
             )
-            slots[i].append(Factor("exp6", index=idx))
-            slots[i].append(Factor("const", T=C))
+            slots[i].append(Block("exp6", index=idx))
+            slots[i].append(Block("const", T=C))
             prev_CT = C.T.copy()
-        slots[model.n_dof].append(Factor("const", T=prev_CT @ np.asarray(model.T_last_tool)))
+        slots[model.n_dof].append(Block("const", T=prev_CT @ np.asarray(model.T_last_tool)))
 
     k = len(markers)
     p0 = np.array(marker_p0, dtype=float).reshape(k, 3)
@@ -482,36 +474,19 @@ def build_error_model(
     )
 
 
-def _merge_consts(factors: Sequence[Factor]) -> list[Factor]:
-    """Merge consecutive constant factors; drop fixed elementary factors of value 0."""
-    out: list[Factor] = []
-    for f in factors:
-        if f.kind != "const" and f.kind != "exp6" and not f.index:
-            if f.value == 0.0:
-                continue
-            f = Factor("const", T=_elementary(f.kind, f.value))
+def _merge_consts(blocks: Sequence[Block]) -> list[Block]:
+    """Merge consecutive constant blocks (and drop identities)."""
+    out: list[Block] = []
+    for f in blocks:
         if f.kind == "const" and out and out[-1].kind == "const":
             prev = out.pop()
             assert prev.T is not None and f.T is not None
-            f = Factor("const", T=np.asarray(prev.T) @ np.asarray(f.T))
+            f = Block("const", T=np.asarray(prev.T) @ np.asarray(f.T))
         out.append(f)
+    out = [f for f in out if not (f.kind == "const" and np.array_equal(np.asarray(f.T), np.eye(4)))]
     if not out:
-        out.append(Factor("const", T=np.eye(4)))
+        out.append(Block("const", T=np.eye(4)))
     return out
-
-
-def _elementary(kind: str, v: float) -> Array:
-    T = np.eye(4)
-    c, s = math.cos(v), math.sin(v)
-    if kind == "rx":
-        T[1:3, 1:3] = [[c, -s], [s, c]]
-    elif kind == "ry":
-        T[0, 0], T[0, 2], T[2, 0], T[2, 2] = c, s, -s, c
-    elif kind == "rz":
-        T[0:2, 0:2] = [[c, -s], [s, c]]
-    else:
-        T["xyz".index(kind[1]), 3] = v
-    return T
 
 
 def _check_dh_matches(model: RobotModel, table: DHTable) -> None:

@@ -28,7 +28,7 @@ from .errors import InvalidInput, NotIdentifiable
 from .identifiability import Identifiability, analyze
 from .measurements import MeasurementSet
 from .model import RobotModel
-from .residuals import ChainEvaluator, point_jacobian
+from .residuals import ChainEvaluator
 
 Array = NDArray[np.float64]
 
@@ -185,6 +185,9 @@ class CalibrationProblem:
     _meas0: Array = field(repr=False)  # (m, k, 3) measured, 0 where unseen
     _wgrid: Array = field(repr=False)  # (m, k, 3) weight per coordinate, 0 where unseen
     _rows: NDArray[np.int64] = field(repr=False)  # (R_meas,) flat index into (m*k*3)
+    _measT: Array = field(repr=False)  # (3, m*k) measured, 0 where unseen
+    _wT: Array = field(repr=False)  # (3, m*k) weights, 0 where unseen
+    _rowsT: NDArray[np.int64] = field(repr=False)  # (R_meas,) flat index into (3*m*k)
     _ridge_idx: NDArray[np.int64] = field(repr=False)
     _ridge_w: Array = field(repr=False)
 
@@ -245,7 +248,7 @@ class CalibrationProblem:
         qa = np.atleast_2d(np.asarray(q, dtype=float))
         if qa.shape[1] != self.model.n_dof:
             raise InvalidInput(f"q must have {self.model.n_dof} columns", loc=["q"])
-        return ChainEvaluator.create(self.error_model.chain, qa).predict(xa)
+        return ChainEvaluator.create(self.error_model.chain, qa, self.n_parameters).predict(xa)
 
     def errors(self, x: ArrayLike, measurements: MeasurementSet | None = None) -> Array:
         """(m, k, 3) model − measured, m, NaN where unseen (default: the training set; pass
@@ -257,7 +260,9 @@ class CalibrationProblem:
         if ms is self.validation and self._ev_val is not None:
             pred = self._ev_val.predict(xa)
         else:
-            pred = ChainEvaluator.create(self.error_model.chain, ms.q).predict(xa)
+            pred = ChainEvaluator.create(self.error_model.chain, ms.q, self.n_parameters).predict(
+                xa
+            )
         return pred - ms.points
 
     def residuals(self, x: ArrayLike, *, weighted: bool = False) -> Array:
@@ -276,7 +281,7 @@ class CalibrationProblem:
     def jacobian(self, x: ArrayLike, *, weighted: bool = False) -> Array:
         """(R, P) analytic d residuals / dx (m per SI unit), all P columns."""
         xa = self._check_x(x)
-        Jp, _ = point_jacobian(self._ev, xa, self.n_parameters)
+        Jp, _ = self._ev.jacobian(xa)
         J = Jp.reshape(-1, self.n_parameters)[self._rows]
         if weighted:
             J = J * self.weights[: J.shape[0], None]
@@ -290,7 +295,7 @@ class CalibrationProblem:
         """(S, R) residuals for a swarm X (S, P), vectorised over particles and poses."""
         Xa = self._check_X(X)
         S = Xa.shape[0]
-        r = (self._ev.predict_batch(Xa) - self._meas0).reshape(S, -1)[:, self._rows]
+        r = (self._ev.predict_T(Xa) - self._measT).reshape(S, -1)[:, self._rowsT]
         if weighted:
             r = r * self.weights[None, : r.shape[1]]
         if self._ridge_idx.size:
@@ -306,8 +311,8 @@ class CalibrationProblem:
         """(S,) :meth:`cost` for a swarm X (S, P)."""
         Xa = self._check_X(X)
         S = Xa.shape[0]
-        d = (self._ev.predict_batch(Xa) - self._meas0) * self._wgrid
-        c = np.einsum("si,si->s", d.reshape(S, -1), d.reshape(S, -1))
+        d = ((self._ev.predict_T(Xa) - self._measT) * self._wT).reshape(S, -1)
+        c = np.einsum("si,si->s", d, d)
         if self._ridge_idx.size:
             rr = self._ridge_w * (Xa[:, self._ridge_idx] - self.x0[self._ridge_idx])
             c = c + np.einsum("si,si->s", rr, rr)
@@ -326,6 +331,20 @@ class CalibrationProblem:
     def marker_offsets(self, x: ArrayLike) -> Array:
         """(k, 3) marker offsets in the tool frame, m."""
         return self.error_model.marker_offsets(self._check_x(x))
+
+    def at_joint_values(self, q: ArrayLike) -> CalibrationProblem:
+        """The same problem (points, rows, weights, parameters) evaluated at joint values ``q``
+        (m, n) instead of the training ones (rad / m): the hook for non-geometric models that
+        move the joints (joint compliance, :mod:`kinecal.calib.compliance`)."""
+        from dataclasses import replace
+
+        qa = np.asarray(q, dtype=float)
+        if qa.shape != self.measurements.q.shape or not np.all(np.isfinite(qa)):
+            raise InvalidInput(
+                f"q must be finite with shape {self.measurements.q.shape}", loc=["q"]
+            )
+        ev = ChainEvaluator.create(self.error_model.chain, qa, self.n_parameters)
+        return replace(self, _ev=ev)
 
     # ------------------------------------------------------------------ helpers
     def _check_x(self, x: ArrayLike) -> Array:
@@ -477,7 +496,7 @@ def build_problem(
     P = em.n_parameters
     scales = np.array([p.scale for p in em.parameters])
     x0 = np.zeros(P)
-    ev = ChainEvaluator.create(em.chain, ms.q)
+    ev = ChainEvaluator.create(em.chain, ms.q, P)
     seen = ms.seen
     m, k = seen.shape
     rows = np.flatnonzero(np.repeat(seen[:, :, None], 3, axis=2).reshape(-1))
@@ -492,7 +511,7 @@ def build_problem(
     wmeas = wgrid.reshape(-1)[rows]
 
     # identifiability on the real poses and markers, at x0
-    Jp, _ = point_jacobian(ev, x0, P)
+    Jp, _ = ev.jacobian(x0)
     J0 = Jp.reshape(-1, P)[rows] * wmeas[:, None]
     candidates = ~em.fixed
     info, ident = analyze(J0, scales, em.names, candidates, n_poses=m, rtol=opts.rank_rtol)
@@ -500,8 +519,8 @@ def build_problem(
     # generic identifiable count: the same model on well-spread random poses, all markers seen
     n_gen = max(math.ceil(candidates.sum() / 3.0) + 10, 20)
     q_gen = model.random_configurations(n_gen, np.random.default_rng(0))
-    ev_gen = ChainEvaluator.create(em.chain, q_gen)
-    Jg, _ = point_jacobian(ev_gen, x0, P)
+    ev_gen = ChainEvaluator.create(em.chain, q_gen, P)
+    Jg, _ = ev_gen.jacobian(x0)
     info_gen, _ = analyze(
         Jg.reshape(-1, P), scales, em.names, candidates, n_poses=n_gen, rtol=opts.rank_rtol
     )
@@ -532,7 +551,7 @@ def build_problem(
     weights = np.concatenate([wmeas, np.ones(ridge_idx.size)])
     half = np.array([BOX_HALF_WIDTH[(p.group, p.unit)] for p in em.parameters])
     lower, upper = x0 - half, x0 + half
-    ev_val = ChainEvaluator.create(em.chain, val.q) if val is not None else None
+    ev_val = ChainEvaluator.create(em.chain, val.q, P) if val is not None else None
     return CalibrationProblem(
         model=model,
         measurements=ms,
@@ -555,6 +574,9 @@ def build_problem(
         _meas0=_ro(meas0),
         _wgrid=_ro(wgrid),
         _rows=_ro(rows),
+        _measT=_ro(meas0.reshape(m * k, 3).T.copy()),
+        _wT=_ro(wgrid.reshape(m * k, 3).T.copy()),
+        _rowsT=_ro((rows % 3) * (m * k) + rows // 3),
         _ridge_idx=_ro(ridge_idx),
         _ridge_w=_ro(ridge_w),
     )

@@ -1,19 +1,20 @@
-"""Fast evaluation of the parametrised chain: predictions, residuals, the identification
-Jacobian, and a whole swarm at once.
+"""Fast evaluation of the parametrised chain: predictions, the identification Jacobian, and a
+whole swarm at once.
 
 The chain (see :mod:`kinecal.calib.error_model`) is ``P_0(x) J_1(q_1) P_1(x) ... J_n(q_n)
-P_n(x) p(x)``. Evaluation propagates the marker points from the tool backwards to the
-measurement frame: each slot is one batched 3×3 product plus a translation, each joint an
-elementwise rotation about z (cos/sin of q precomputed) or a shift along z. Slot matrices are
-built from their factors by column operations on (S, 3, 4) stacks, so a swarm of S particles over
-m poses and k markers costs ``O(n)`` numpy calls on (S, m·k, 3) arrays — no Python loop over
-particles or poses.
+P_n(x) p(x)`` with every slot ``P_i`` a product of blocks (constants, DH rows, ``exp6`` twists).
 
-The analytic Jacobian uses the twist of every parameter: a parameter in slot i acts as a twist
-ξ (in slot i's entry frame) and moves a point s (expressed in that frame) by ``R_A (ξ_v + ξ_ω ×
-s)`` in the measurement frame, with ``R_A`` the rotation of the slot's entry frame. Elementary
-factors have unit twists; ``exp6`` factors ``Jexp6(δ)`` (pinocchio's right Jacobian), moved to
-the slot entry frame by the adjoint of the partial slot product.
+Swarm evaluation (S particles, m poses, k markers): all DH rows of all particles are built at
+once in closed form, all ``exp6`` twists in one batched exponential, and the marker points are
+propagated from the tool to the measurement frame in an (S, 3, m·k) array: per slot one batched
+3×3 product plus a translation, per joint an elementwise rotation about z with cos/sin of q
+precomputed (or a shift along z). The only Python loops run over the n + 1 slots.
+
+Jacobian (one x, m poses): every parameter is a twist ξ = (v, ω) in the entry frame of its slot
+(unit twists of the DH row factors, pinocchio's right Jacobian ``Jexp6(δ)`` for twists, moved to
+the slot entry frame by the adjoint of the partial slot product). With the slot entry frames
+``(R_i, t_i)`` of every pose (one forward pass), the point velocity in the measurement frame is
+``ω_w × (p − t_i) + R_i v`` with ``ω_w = R_i ω``; marker offsets contribute ``R_tool``.
 """
 
 from __future__ import annotations
@@ -24,244 +25,408 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .error_model import Chain, Factor, exp6_batch
+from .error_model import Chain, exp6_batch
 
 Array = NDArray[np.float64]
-
-_UNIT_TWIST: dict[str, tuple[int, int]] = {
-    # kind -> (twist component index in (v, ω) order, sign)
-    "tx": (0, 1),
-    "ty": (1, 1),
-    "tz": (2, 1),
-    "rx": (3, 1),
-    "ry": (4, 1),
-    "rz": (5, 1),
-}
+IntArray = NDArray[np.int64]
 
 
-def _apply_factor(acc: Array | None, f: Factor, X: Array) -> Array:
-    """``acc · F(X)`` for a stack acc (S, 3, 4) (None = identity) → (S, 3, 4)."""
-    S = X.shape[0]
-    if f.kind == "const":
-        assert f.T is not None
-        T = np.asarray(f.T)
-        if acc is None:
-            return np.broadcast_to(T[:3], (S, 3, 4)).copy()
-        out = np.empty_like(acc)
-        out[:, :, :3] = acc[:, :, :3] @ T[:3, :3]
-        out[:, :, 3] = acc[:, :, :3] @ T[:3, 3] + acc[:, :, 3]
-        return out
-    if f.kind == "exp6":
-        E = exp6_batch(X[:, list(f.index)])
-        if acc is None:
-            return E[:, :3].copy()
-        out = np.empty_like(acc)
-        out[:, :, :3] = acc[:, :, :3] @ E[:, :3, :3]
-        out[:, :, 3] = np.einsum("sij,sj->si", acc[:, :, :3], E[:, :3, 3]) + acc[:, :, 3]
-        return out
-    v = X[:, f.index[0]] + f.value if f.index else np.full(S, f.value)
-    if acc is None:
-        acc = np.zeros((S, 3, 4))
-        acc[:, 0, 0] = acc[:, 1, 1] = acc[:, 2, 2] = 1.0
-    else:
-        acc = acc.copy()
-    if f.kind[0] == "t":
-        a = "xyz".index(f.kind[1])
-        acc[:, :, 3] += v[:, None] * acc[:, :, a]
-        return acc
-    c = np.cos(v)[:, None]
-    s = np.sin(v)[:, None]
-    i, j = {"rx": (1, 2), "ry": (2, 0), "rz": (0, 1)}[f.kind]
-    # M · R about the third axis k: col_i' = c col_i + s col_j ; col_j' = -s col_i + c col_j
-    ci = acc[:, :, i].copy()
-    cj = acc[:, :, j]
-    acc[:, :, i] = c * ci + s * cj
-    acc[:, :, j] = -s * ci + c * cj
-    return acc
+# --------------------------------------------------------------------------- compiled chain
+@dataclass(frozen=True, eq=False)
+class _Compiled:
+    """Index arrays for vectorised block evaluation (built once per chain)."""
+
+    slot_blocks: tuple[tuple[tuple[str, int], ...], ...]  # per slot: (kind, id) sequence
+    consts: tuple[Array, ...]
+    dh_index: IntArray  # (E, 5) parameter index (P = none)
+    dh_value: Array  # (E, 5)
+    dh_modified: bool
+    ex_index: IntArray  # (G, 6)
 
 
-def slot_matrices(chain: Chain, X: Array) -> list[Array]:
-    """The slot transforms ``P_i(X)`` for a swarm X (S, P) → n+1 arrays (S, 3, 4)."""
-    out = []
+def compile_chain(chain: Chain, P: int) -> _Compiled:
+    """Index arrays of a chain with P parameters (index P points at a zero column)."""
+    slot_blocks = []
+    consts: list[Array] = []
+    dh_i: list[tuple[int, ...]] = []
+    dh_v: list[tuple[float, ...]] = []
+    ex_i: list[tuple[int, ...]] = []
+    conv = {b.convention for s in chain.slots for b in s if b.kind == "dh"}
+    if len(conv) > 1:
+        raise ValueError("one DH convention per chain")
     for slot in chain.slots:
-        acc: Array | None = None
-        for f in slot:
-            acc = _apply_factor(acc, f, X)
-        assert acc is not None
-        out.append(acc)
+        seq: list[tuple[str, int]] = []
+        for b in slot:
+            if b.kind == "const":
+                assert b.T is not None
+                consts.append(np.asarray(b.T, dtype=float))
+                seq.append(("const", len(consts) - 1))
+            elif b.kind == "dh":
+                dh_i.append(tuple(i if i >= 0 else P for i in b.index))
+                dh_v.append(tuple(float(v) for v in b.value))
+                seq.append(("dh", len(dh_i) - 1))
+            else:
+                ex_i.append(tuple(b.index))
+                seq.append(("exp6", len(ex_i) - 1))
+        slot_blocks.append(tuple(seq))
+    return _Compiled(
+        slot_blocks=tuple(slot_blocks),
+        consts=tuple(consts),
+        dh_index=np.array(dh_i, dtype=np.int64).reshape(-1, 5),
+        dh_value=np.array(dh_v, dtype=float).reshape(-1, 5),
+        dh_modified=conv == {"modified"},
+        ex_index=np.array(ex_i, dtype=np.int64).reshape(-1, 6),
+    )
+
+
+def dh_rows(V: Array, modified: bool) -> Array:
+    """DH row transforms for values V (..., 5) = (θ, d, a, α, β) → (..., 4, 4)."""
+    th, d, a, al, be = (V[..., i] for i in range(5))
+    ct, st = np.cos(th), np.sin(th)
+    ca, sa = np.cos(al), np.sin(al)
+    cb, sb = np.cos(be), np.sin(be)
+    out = np.zeros((*V.shape[:-1], 4, 4))
+    if modified:
+        # Rx(α) Tx(a) Ry(β) Rz(θ) Tz(d)
+        out[..., 0, 0] = cb * ct
+        out[..., 0, 1] = -cb * st
+        out[..., 0, 2] = sb
+        sasb = sa * sb
+        casb = ca * sb
+        out[..., 1, 0] = ca * st + sasb * ct
+        out[..., 1, 1] = ca * ct - sasb * st
+        out[..., 1, 2] = -sa * cb
+        out[..., 2, 0] = sa * st - casb * ct
+        out[..., 2, 1] = sa * ct + casb * st
+        out[..., 2, 2] = ca * cb
+        out[..., 0, 3] = a + d * sb
+        out[..., 1, 3] = -d * sa * cb
+        out[..., 2, 3] = d * ca * cb
+    else:
+        # Rz(θ) Tz(d) Tx(a) Rx(α) Ry(β)
+        sasb = sa * sb
+        sacb = sa * cb
+        out[..., 0, 0] = ct * cb - st * sasb
+        out[..., 0, 1] = -st * ca
+        out[..., 0, 2] = ct * sb + st * sacb
+        out[..., 1, 0] = st * cb + ct * sasb
+        out[..., 1, 1] = ct * ca
+        out[..., 1, 2] = st * sb - ct * sacb
+        out[..., 2, 0] = -ca * sb
+        out[..., 2, 1] = sa
+        out[..., 2, 2] = ca * cb
+        out[..., 0, 3] = a * ct
+        out[..., 1, 3] = a * st
+        out[..., 2, 3] = d
+    out[..., 3, 3] = 1.0
     return out
 
 
-def marker_points(chain: Chain, X: Array) -> Array:
-    """(S, k, 3) marker offsets in the tool frame for a swarm X (S, P), m."""
-    S = X.shape[0]
-    p = np.broadcast_to(chain.marker_p0, (S, *chain.marker_p0.shape)).copy()
-    sel = chain.marker_index >= 0
-    if sel.any():
-        p[:, sel] += X[:, chain.marker_index[sel]]
-    return p
+def dh_row_twists(v: Array, modified: bool) -> Array:
+    """Unit twists of (θ, d, a, α, β) in the row's entry frame: v (E, 5) → (E, 5, 6) (v, ω)."""
+    th, d, a, al, be = (v[:, i] for i in range(5))
+    ct, st = np.cos(th), np.sin(th)
+    ca, sa = np.cos(al), np.sin(al)
+    cb, sb = np.cos(be), np.sin(be)
+    tw = np.zeros((v.shape[0], 5, 6))
+    if modified:
+        # α: rotation about x at the origin; a: translation along x
+        tw[:, 3, 3] = 1.0
+        tw[:, 2, 0] = 1.0
+        # β: about w = Rx(α) e_y = (0, cα, sα) through o = (a, 0, 0): v = o × w
+        tw[:, 4, 4], tw[:, 4, 5] = ca, sa
+        tw[:, 4, 1], tw[:, 4, 2] = -a * sa, a * ca
+        # θ: about w = Rx(α) Ry(β) e_z = (sβ, -sα cβ, cα cβ) through o
+        wy, wz = -sa * cb, ca * cb
+        tw[:, 0, 3], tw[:, 0, 4], tw[:, 0, 5] = sb, wy, wz
+        tw[:, 0, 1], tw[:, 0, 2] = -a * wz, a * wy
+        # d: translation along that same axis
+        tw[:, 1, 0], tw[:, 1, 1], tw[:, 1, 2] = sb, wy, wz
+    else:
+        # θ: about z at the origin; d: along z; a: along Rz(θ) e_x = (cθ, sθ, 0)
+        tw[:, 0, 5] = 1.0
+        tw[:, 1, 2] = 1.0
+        tw[:, 2, 0], tw[:, 2, 1] = ct, st
+        # α: about w = (cθ, sθ, 0) through o = (a cθ, a sθ, d): v = o × w
+        tw[:, 3, 3], tw[:, 3, 4] = ct, st
+        tw[:, 3, 0], tw[:, 3, 1] = -d * st, d * ct
+        # β: about w = Rz(θ) Rx(α) e_y = (-sθ cα, cθ cα, sα) through o
+        wx, wy, wz = -st * ca, ct * ca, sa
+        ox, oy = a * ct, a * st
+        tw[:, 4, 3], tw[:, 4, 4], tw[:, 4, 5] = wx, wy, wz
+        tw[:, 4, 0] = oy * wz - d * wy
+        tw[:, 4, 1] = d * wx - ox * wz
+        tw[:, 4, 2] = ox * wy - oy * wx
+    return tw
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """Row-wise cross product of (..., 3) arrays (cheaper than ``np.cross`` on small arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def _skew(t: Array) -> Array:
+    """[t]x for (..., 3) → (..., 3, 3)."""
+    out = np.zeros((*t.shape, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -t[..., 2], t[..., 1], -t[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = t[..., 2], -t[..., 1], t[..., 0]
+    return out
+
+
+# --------------------------------------------------------------------------- evaluator
 @dataclass(frozen=True, eq=False)
 class ChainEvaluator:
-    """The chain bound to m joint configurations (precomputed cos/sin of q).
+    """The chain bound to m joint configurations (cos/sin of q and joint motions precomputed).
 
     Attributes:
-        chain: the parametrised chain.
+        chain: the parametrised chain. n_parameters: P.
         q: (m, n) joint values, rad / m.
     """
 
     chain: Chain
+    n_parameters: int
     q: Array
-    _cos: Array
-    _sin: Array
+    _c: _Compiled
+    _cosk: Array  # (n, m·k) cos q repeated per marker
+    _sink: Array
+    _qk: Array  # (n, m·k)
+    _Jq: Array  # (n, m, 4, 4) joint motions
+    _col_slot: IntArray  # (C,) slot of each geometric Jacobian column
+    _col_param: IntArray  # (C,) parameter index of each column
+    _col_pos: IntArray  # (C,) position of the column within its slot
+    _cmax: int  # most columns in one slot
 
     @classmethod
-    def create(cls, chain: Chain, q: Array) -> ChainEvaluator:
+    def create(cls, chain: Chain, q: Array, n_parameters: int) -> ChainEvaluator:
         qa = np.ascontiguousarray(q, dtype=float)
-        c, s = np.cos(qa), np.sin(qa)
-        for a in (qa, c, s):
-            a.flags.writeable = False
-        return cls(chain, qa, c, s)
+        m, n = qa.shape
+        k = chain.marker_p0.shape[0]
+        comp = compile_chain(chain, n_parameters)
+        cosk = np.repeat(np.cos(qa).T, k, axis=1)
+        sink = np.repeat(np.sin(qa).T, k, axis=1)
+        qk = np.repeat(qa.T, k, axis=1)
+        Jq = np.zeros((n, m, 4, 4))
+        Jq[:, :, range(4), range(4)] = 1.0
+        for i, kind in enumerate(chain.joint_kinds):
+            if kind == "prismatic":
+                Jq[i, :, 2, 3] = qa[:, i]
+            else:
+                c, s = np.cos(qa[:, i]), np.sin(qa[:, i])
+                Jq[i, :, 0, 0], Jq[i, :, 0, 1], Jq[i, :, 1, 0], Jq[i, :, 1, 1] = c, -s, s, c
+        col_slot: list[int] = []
+        col_param: list[int] = []
+        for si, seq in enumerate(comp.slot_blocks):
+            for kind, bid in seq:
+                if kind == "dh":
+                    for pi in comp.dh_index[bid]:
+                        if pi < n_parameters:
+                            col_slot.append(si)
+                            col_param.append(int(pi))
+                elif kind == "exp6":
+                    for pi in comp.ex_index[bid]:
+                        col_slot.append(si)
+                        col_param.append(int(pi))
+        arrays = (qa, cosk, sink, qk, Jq)
+        for arr in arrays:
+            arr.flags.writeable = False
+        cs = np.array(col_slot, dtype=np.int64)
+        pos = np.zeros(cs.size, dtype=np.int64)
+        for i in range(cs.size):
+            pos[i] = int(np.sum(cs[:i] == cs[i]))
+        cmax = int(pos.max()) + 1 if cs.size else 0
+        return cls(
+            chain,
+            n_parameters,
+            qa,
+            comp,
+            cosk,
+            sink,
+            qk,
+            Jq,
+            cs,
+            np.array(col_param, dtype=np.int64),
+            pos,
+            cmax,
+        )
 
     @property
     def n_poses(self) -> int:
         return int(self.q.shape[0])
 
-    def _joint(self, v: Array, i: int) -> Array:
-        """Apply joint i's motion to points v (S, m, k, 3) in place of its child frame."""
-        if self.chain.joint_kinds[i] == "prismatic":
-            v[..., 2] += self.q[None, :, i, None]
-            return v
-        c = self._cos[None, :, i, None]
-        s = self._sin[None, :, i, None]
-        x = v[..., 0].copy()
-        y = v[..., 1]
-        v[..., 0] = c * x - s * y
-        v[..., 1] = s * x + c * y
+    # ------------------------------------------------------------------ blocks and slots
+    def _blocks(self, Xe: Array) -> tuple[Array, Array]:
+        """DH rows (S, E, 4, 4) and twists exp6 (S, G, 4, 4) for extended X (S, P+1)."""
+        c = self._c
+        S = Xe.shape[0]
+        if c.dh_index.size:
+            V = c.dh_value[None] + Xe[:, c.dh_index]
+            rows = dh_rows(V, c.dh_modified)
+        else:
+            rows = np.zeros((S, 0, 4, 4))
+        if c.ex_index.size:
+            G = c.ex_index.shape[0]
+            ex = exp6_batch(Xe[:, c.ex_index].reshape(S * G, 6)).reshape(S, G, 4, 4)
+        else:
+            ex = np.zeros((S, 0, 4, 4))
+        return rows, ex
+
+    def slot_matrices(self, X: Array) -> list[Array]:
+        """Slot transforms ``P_i`` for a swarm X (S, P) → n+1 arrays (S, 4, 4)."""
+        S = X.shape[0]
+        Xe = np.concatenate([X, np.zeros((S, 1))], axis=1)
+        rows, ex = self._blocks(Xe)
+        out: list[Array] = []
+        for seq in self._c.slot_blocks:
+            acc: Array | None = None
+            for kind, bid in seq:
+                M = (
+                    self._c.consts[bid]
+                    if kind == "const"
+                    else rows[:, bid]
+                    if kind == "dh"
+                    else ex[:, bid]
+                )
+                acc = M if acc is None else acc @ M
+            assert acc is not None
+            out.append(np.broadcast_to(acc, (S, 4, 4)) if acc.ndim == 2 else acc)
+        return out
+
+    def marker_points(self, X: Array) -> Array:
+        """(S, k, 3) marker offsets in the tool frame for a swarm X (S, P), m."""
+        S = X.shape[0]
+        p = np.broadcast_to(self.chain.marker_p0, (S, *self.chain.marker_p0.shape)).copy()
+        mi = self.chain.marker_index
+        sel = mi >= 0
+        if sel.any():
+            p[:, sel] += X[:, mi[sel]]
+        return p
+
+    # ------------------------------------------------------------------ swarm evaluation
+    def predict_T(self, X: Array) -> Array:
+        """Marker positions in the measurement frame, (S, 3, m·k) (pose-major, then marker)."""
+        Xa = np.asarray(X, dtype=float)
+        m = self.n_poses
+        Ps = self.slot_matrices(Xa)
+        p = self.marker_points(Xa)  # (S, k, 3)
+        n = len(Ps) - 1
+        Pn = Ps[n]
+        v0 = Pn[:, :3, :3] @ p.transpose(0, 2, 1) + Pn[:, :3, 3:]  # (S, 3, k)
+        v = np.tile(v0, (1, 1, m))  # (S, 3, m·k)
+        kinds = self.chain.joint_kinds
+        for i in range(n - 1, -1, -1):
+            if kinds[i] == "prismatic":
+                v[:, 2] += self._qk[i]
+            else:
+                c, s = self._cosk[i], self._sink[i]
+                x = v[:, 0]
+                y = v[:, 1]
+                xn = c * x - s * y
+                v[:, 1] = s * x + c * y
+                v[:, 0] = xn
+            P = Ps[i]
+            v = P[:, :3, :3] @ v + P[:, :3, 3:]
         return v
 
     def predict_batch(self, X: Array) -> Array:
-        """Marker positions in the measurement frame for a swarm: X (S, P) → (S, m, k, 3), m."""
-        Xa = np.asarray(X, dtype=float)
-        if Xa.ndim == 1:
-            Xa = Xa[None]
+        """Marker positions for a swarm: X (S, P) → (S, m, k, 3), measurement frame, m."""
+        Xa = np.atleast_2d(np.asarray(X, dtype=float))
         S = Xa.shape[0]
-        m = self.n_poses
-        Ps = slot_matrices(self.chain, Xa)
-        p = marker_points(self.chain, Xa)  # (S, k, 3)
-        k = p.shape[1]
-        n = len(Ps) - 1
-        # v = P_n p, same for every pose
-        Pn = Ps[n]
-        v0 = p @ Pn[:, :, :3].transpose(0, 2, 1) + Pn[:, None, :, 3]  # (S, k, 3)
-        v = np.repeat(v0[:, None], m, axis=1)  # (S, m, k, 3)
-        for i in range(n - 1, -1, -1):
-            v = self._joint(v, i)
-            P = Ps[i]
-            vf = v.reshape(S, m * k, 3)
-            vf = vf @ P[:, :, :3].transpose(0, 2, 1) + P[:, None, :, 3]
-            v = vf.reshape(S, m, k, 3)
-        return v
+        k = self.chain.marker_p0.shape[0]
+        v = self.predict_T(Xa)
+        return v.reshape(S, 3, self.n_poses, k).transpose(0, 2, 3, 1)
 
     def predict(self, x: Array) -> Array:
         """(m, k, 3) marker positions in the measurement frame for one x (P,), m."""
         return self.predict_batch(np.asarray(x, dtype=float)[None])[0]
 
-    def tool_rotations(self, x: Array) -> Array:
-        """(m, 3, 3) rotation of the tool frame in the measurement frame."""
-        return self.frames(x)[1]
+    # ------------------------------------------------------------------ Jacobian
+    def _slot_twists(self, x: Array) -> tuple[list[Array], Array]:
+        """Slot matrices (n+1 × (4,4)) and the (C, 6) twists of the geometric columns in their
+        slot entry frames (column order ``_col_param``)."""
+        c = self._c
+        Xe = np.concatenate([np.asarray(x, dtype=float), [0.0]])[None]
+        rows, ex = self._blocks(Xe)
+        rows, ex = rows[0], ex[0]
+        tw_rows = (
+            dh_row_twists(c.dh_value + Xe[0, c.dh_index], c.dh_modified)
+            if c.dh_index.size
+            else None
+        )
+        P = self.n_parameters
+        slots: list[Array] = []
+        frames: list[Array] = []
+        tws: list[Array] = []
+        counts: list[int] = []
+        for seq in c.slot_blocks:
+            acc = np.eye(4)
+            for kind, bid in seq:
+                if kind == "const":
+                    acc = acc @ c.consts[bid]
+                elif kind == "dh":
+                    assert tw_rows is not None
+                    keep = c.dh_index[bid] < P
+                    if keep.any():
+                        frames.append(acc)
+                        tws.append(tw_rows[bid][keep])
+                        counts.append(int(keep.sum()))
+                    acc = acc @ rows[bid]
+                else:
+                    acc = acc @ ex[bid]
+                    frames.append(acc)
+                    tws.append(pin.Jexp6(Xe[0, c.ex_index[bid]]).T)  # twists after the block
+                    counts.append(6)
+            slots.append(acc)
+        if not tws:
+            return slots, np.zeros((0, 6))
+        F = np.repeat(np.stack(frames), counts, axis=0)  # (C, 4, 4)
+        T = np.vstack(tws)  # (C, 6)
+        R = F[:, :3, :3]
+        w = np.einsum("cab,cb->ca", R, T[:, 3:])
+        v = np.einsum("cab,cb->ca", R, T[:, :3]) + _cross(F[:, :3, 3], w)
+        return slots, np.hstack([v, w])
 
-    def frames(self, x: Array) -> tuple[list[Array], Array, list[Array], Array]:
-        """Forward/backward quantities for the Jacobian at one x.
-
-        Returns:
-            R_entry: n+1 arrays (m, 3, 3), rotation of slot i's entry frame (measurement frame).
-            R_tool: (m, 3, 3) rotation of the tool frame.
-            s: n+1 arrays (m, k, 3): the marker points expressed in slot i's entry frame.
-            p: (m, k, 3) predicted points (measurement frame).
-        """
-        xa = np.asarray(x, dtype=float)[None]
-        Ps = [P[0] for P in slot_matrices(self.chain, xa)]
-        pm = marker_points(self.chain, xa)[0]  # (k, 3)
-        n = len(Ps) - 1
+    def jacobian(self, x: Array) -> tuple[Array, Array]:
+        """d(points)/dx at one x: (J (m, k, 3, P), p (m, k, 3)), measurement frame, SI units."""
+        xa = np.asarray(x, dtype=float)
+        slots, tw = self._slot_twists(xa)
+        n = len(slots) - 1
         m = self.n_poses
-        # backward: ent_n = P_n p ; ent_i = P_i J_{i+1}(ent_{i+1})
-        ent: list[Array] = [np.empty(0)] * (n + 1)
-        v = np.repeat((pm @ Ps[n][:, :3].T + Ps[n][:, 3])[None], m, axis=0)  # (m, k, 3)
-        ent[n] = v
-        for i in range(n - 1, -1, -1):
-            v = self._joint(v[None].copy(), i)[0]
-            v = v @ Ps[i][:, :3].T + Ps[i][:, 3]
-            ent[i] = v
-        # forward: rotation of slot i entry frame
-        R_entry: list[Array] = []
-        R = np.broadcast_to(np.eye(3), (m, 3, 3)).copy()
-        for i in range(n + 1):
-            R_entry.append(R)
-            R = R @ Ps[i][:, :3]
-            if i < n and self.chain.joint_kinds[i] == "revolute":
-                c, sn = self._cos[:, i], self._sin[:, i]
-                Rz = np.zeros((m, 3, 3))
-                Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -sn, sn, c
-                Rz[:, 2, 2] = 1.0
-                R = R @ Rz
-        return R_entry, R, ent, ent[0]
-
-
-def slot_twists(chain: Chain, x: Array, P: int) -> list[tuple[Array, NDArray[np.int64]]]:
-    """Per slot: (6, c) twists of its c parameters in the slot entry frame, and their indices."""
-    xa = np.asarray(x, dtype=float)
-    out = []
-    X = xa[None]
-    for slot in chain.slots:
-        cols: list[Array] = []
-        idx: list[int] = []
-        acc: Array | None = None
-        for f in slot:
-            acc = _apply_factor(acc, f, X)
-            if f.kind == "const" or not f.index:
-                continue
-            assert acc is not None
-            L = acc[0]
-            RL, tL = L[:, :3], L[:, 3]
-            if f.kind == "exp6":
-                xi = pin.Jexp6(xa[list(f.index)])  # (6, 6), columns in the frame after f
-                ids = list(f.index)
-            else:
-                comp, sign = _UNIT_TWIST[f.kind]
-                xi = np.zeros((6, 1))
-                xi[comp, 0] = sign
-                ids = [f.index[0]]
-            w = RL @ xi[3:]
-            vv = RL @ xi[:3] + np.cross(tL, w.T).T
-            cols.append(np.vstack([vv, w]))
-            idx += ids
-        if cols:
-            out.append((np.hstack(cols), np.array(idx, dtype=np.int64)))
-        else:
-            out.append((np.zeros((6, 0)), np.zeros(0, dtype=np.int64)))
-    return out
-
-
-def point_jacobian(ev: ChainEvaluator, x: Array, P: int) -> tuple[Array, Array]:
-    """d(points)/dx at one x: returns (J (m, k, 3, P), p (m, k, 3)), measurement frame, SI."""
-    R_entry, R_tool, ent, p = ev.frames(x)
-    chain = ev.chain
-    m, k = p.shape[0], p.shape[1]
-    J = np.zeros((m, k, 3, P))
-    twists = slot_twists(chain, x, P)
-    for i, (Xi, idx) in enumerate(twists):
-        if idx.size == 0:
-            continue
-        s = ent[i]  # (m, k, 3): the points in slot i's entry frame, where Xi acts
-        U = Xi[None, None, :3, :] + np.cross(
-            Xi[3:, :].T[None, None, :, :], s[:, :, None, :]
-        ).transpose(0, 1, 3, 2)  # (m, k, 3, c)
-        J[..., idx] += np.einsum("mab,mkbc->mkac", R_entry[i], U)
-    mi = chain.marker_index
-    for jm in range(k):
-        for a in range(3):
-            if mi[jm, a] >= 0:
-                J[:, jm, :, mi[jm, a]] += R_tool[:, :, a]
-    return J, p
+        P = self.n_parameters
+        k = self.chain.marker_p0.shape[0]
+        # forward: entry frame of every slot, every pose
+        A = np.empty((n + 1, m, 4, 4))
+        A[0] = np.eye(4)
+        cur = np.broadcast_to(slots[0], (m, 4, 4))
+        for i in range(n):
+            cur = cur @ self._Jq[i]
+            A[i + 1] = cur
+            cur = cur @ slots[i + 1]
+        pm = self.marker_points(xa[None])[0]  # (k, 3)
+        R_tool = cur[:, :3, :3]
+        p = np.einsum("mab,kb->mka", R_tool, pm) + cur[:, None, :3, 3]  # (m, k, 3)
+        J = np.zeros((m, k, 3, P))
+        if tw.shape[0]:
+            # world twists Ad(A_i) ξ of every column, with 6×6 adjoints per slot and pose
+            R = A[..., :3, :3]
+            Ad = np.zeros((n + 1, m, 6, 6))
+            Ad[..., :3, :3] = R
+            Ad[..., 3:, 3:] = R
+            Ad[..., :3, 3:] = _skew(A[..., :3, 3]) @ R
+            Xi = np.zeros((n + 1, 6, self._cmax))
+            Xi[self._col_slot, :, self._col_pos] = tw
+            W = Ad @ Xi[:, None]  # (n+1, m, 6, cmax)
+            Wc = W[self._col_slot, :, :, self._col_pos]  # (C, m, 6)
+            vw = Wc[..., :3].transpose(1, 2, 0)  # (m, 3, C)
+            ww = Wc[..., 3:].transpose(1, 2, 0)  # (m, 3, C)
+            # point velocity v + ω × p = v - [p]x ω
+            J[..., self._col_param] = vw[:, None] - _skew(p) @ ww[:, None]
+        mi = self.chain.marker_index
+        for jm in range(k):
+            for a in range(3):
+                if mi[jm, a] >= 0:
+                    J[:, jm, :, int(mi[jm, a])] = R_tool[:, :, a]
+        return J, p
