@@ -59,7 +59,8 @@ class RobustOptions:
     points with studentised error > ``threshold_k`` × robust scale; ``threshold``: an absolute
     threshold instead (m without σ, σ-units with σ). ``pose_fraction``: a pose is an outlier
     when more than this fraction of its seen markers are flagged. ``max_rounds``: re-weighting
-    rounds (flags stable earlier in practice).
+    rounds (flags stable earlier in practice). ``exclude``: pose ids to start excluded (e.g. an
+    old hand-made list); like every flag they are re-admitted when they fit.
     """
 
     method: str = "lm"
@@ -71,6 +72,7 @@ class RobustOptions:
     pose_fraction: float = 0.5
     max_rounds: int = 10
     seed: int | None = None
+    exclude: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         def bad(name: str, msg: str) -> InvalidInput:
@@ -289,6 +291,13 @@ class MaskedProblem:
     def predict(self, x: FloatArray, q: FloatArray) -> FloatArray:
         return np.asarray(self.base.predict(x, q))
 
+    def errors(self, x: FloatArray, measurements: Any = None) -> FloatArray:
+        """(m, k, 3) model − measured, m, NaN where unseen or left out (default: the kept
+        training points; another set: all its points)."""
+        ms = self.measurements if measurements is None else measurements
+        pred = np.asarray(self.base.predict(x, np.asarray(ms.q)))
+        return pred - np.asarray(ms.points)
+
     def apply(self, x: FloatArray) -> Any:
         return self.base.apply(x)
 
@@ -404,8 +413,12 @@ def robust_fit(
     keep_all = seen.copy()
     _, uh, _ = point_scores(problem, x, keep_all)
     point, pose, scale, tau = _flags(uh, seen, keep_all, opts)
+    unknown = sorted(set(opts.exclude) - set(ms.pose_ids))
+    if unknown:
+        raise InvalidInput(f"exclude: unknown pose ids {unknown}", loc=["options", "exclude"])
+    pose = pose | np.isin(np.asarray(ms.pose_ids), list(opts.exclude))
     robust_flagged = {
-        (i, j) for i, j in zip(*np.nonzero(point | pose[:, None] & seen), strict=True)
+        (int(i), int(j)) for i, j in zip(*np.nonzero(point | pose[:, None] & seen), strict=True)
     }
     linear = _solver_options(opts, robust=False)
     history: list[tuple[frozenset[tuple[int, int]], frozenset[int]]] = []
