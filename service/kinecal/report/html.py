@@ -658,8 +658,14 @@ class _Page:
         dev = self.c.export_check_m
         tol = self.c.export_tolerance_m
         if dev is None:
+            # stored job documents: "export_check" in SI (jobs pipeline) or "export" in mm
+            dev_m = _get(self.d, "export_check", "max_deviation_m")
             dev_mm = _get(self.d, "export", "max_deviation_mm")
-            if dev_mm is not None:
+            if dev_m is not None:
+                dev = float(dev_m)
+                tol_m = _get(self.d, "export_check", "tolerance_m")
+                tol = None if tol_m is None else float(tol_m)
+            elif dev_mm is not None:
                 dev = float(dev_mm) * 1e-3
                 tol_mm = _get(self.d, "export", "tolerance_mm")
                 tol = None if tol_mm is None else float(tol_mm) * 1e-3

@@ -1,4 +1,5 @@
-"""Calibration jobs: submit (202 + Location), list, get, cancel, corrected URDF and DH table.
+"""Calibration jobs: submit (202 + Location), list, get, cancel, corrected URDF and DH table,
+HTML report.
 
 A job is validated completely before it is queued (robot, measurement sets and their robot,
 method and options, error model, and the problem itself: too few poses for the identifiable
@@ -11,7 +12,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import HTMLResponse, JSONResponse, Response
 
 from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobot
 from ...jobs.pipeline import (
@@ -231,3 +232,22 @@ def get_job_dh(job_id: str, db: DatabaseDep) -> dict[str, Any]:
             loc=["path", "job_id"],
         )
     return dict(row.corrected_dh)
+
+
+@router.get(
+    "/{job_id}/report",
+    response_class=HTMLResponse,
+    responses={200: {"content": {"text/html": {}}}, 404: {}, 409: {}},
+)
+def get_job_report(job_id: str, db: DatabaseDep) -> HTMLResponse:
+    """The calibration report: one self-contained HTML page (statistics before/after, parameter
+    table with uncertainties and identifiability, outliers, export check, inline SVG figures; no
+    scripts, nothing loaded from the network); 409 unless succeeded."""
+    from ...report import ReportContext, render_report
+
+    row = _succeeded(db, job_id)
+    context = ReportContext(
+        title=f"Calibration report — job {job_id}",
+        robot={"name": row.robot_id},
+    )
+    return HTMLResponse(render_report(row.result or {}, context=context))

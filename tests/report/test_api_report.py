@@ -1,0 +1,76 @@
+"""``GET /v1/jobs/{id}/report``: the stored result of a succeeded job as the HTML report."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from kinecal.api.app import create_app
+from kinecal.settings import Settings
+from kinecal.store import JobRepository, JobRow, MeasurementRepository
+from kinecal.store.db import Database
+from kinecal.store.models import MeasurementRow
+
+
+class _IdleRunner:
+    """A runner that never runs anything: the test writes the job rows itself."""
+
+    name = "idle"
+
+    def start(self) -> None: ...
+    def submit(self, job_id: str) -> None: ...
+    def cancel(self, job_id: str) -> None: ...
+    def stop(self) -> None: ...
+    def health(self) -> dict[str, Any]:
+        return {"ok": True}
+
+
+def _job(job_id: str, status: str, result: dict[str, Any] | None) -> JobRow:
+    return JobRow(
+        id=job_id, robot_id="space-manipulator", measurement_id="m1", method="pso-lm",
+        error_model="dh", options={}, seed=0, time_limit_s=60.0, status=status, result=result,
+    )  # fmt: skip
+
+
+@pytest.fixture
+def client(tmp_path: Path, result_json: dict[str, Any]) -> Any:
+    url = f"sqlite:///{tmp_path / 'kinecal.db'}"
+    app = create_app(Settings(database_url=url, workers=1), runner=_IdleRunner())
+    with TestClient(app) as c:
+        db = Database(url)
+        stored = copy.deepcopy(result_json)
+        stored.pop("residuals")
+        stored["export_check"] = {"max_deviation_m": 3e-13, "tolerance_m": 1e-9, "passed": True}
+        with db.session() as s:
+            MeasurementRepository(s).add(
+                MeasurementRow(id="m1", robot_id="space-manipulator", sha256="0" * 64,
+                               frame="base", n_poses=45, n_markers=1, data={}, warnings=[])
+            )  # fmt: skip
+            JobRepository(s).add(_job("j-done", "succeeded", stored))
+            JobRepository(s).add(_job("j-queued", "queued", None))
+        db.dispose()
+        yield c
+
+
+def test_report_of_a_succeeded_job(client: TestClient):
+    r = client.get("/v1/jobs/j-done/report")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("text/html")
+    page = r.text
+    assert "<title>Calibration report — job j-done</title>" in page
+    assert "space-manipulator" in page
+    assert "<td>11.2345</td>" in page and "<td>0.0173</td>" in page  # statistics
+    assert "19 / 24" in page  # identifiability
+    assert "3.00000e-10 mm" in page and ">pass<" in page  # the stored export check
+    assert "<figure id='fig-convergence'" in page and "<script" not in page
+
+
+def test_report_needs_a_succeeded_job(client: TestClient):
+    r = client.get("/v1/jobs/j-queued/report")
+    assert r.status_code == 409
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert client.get("/v1/jobs/nope/report").status_code == 404
