@@ -6,8 +6,9 @@ angles in deg, every value next to its unit field.
 Uncertainty: the covariance of the free parameters is ``σ² (JᵀWJ)⁻¹`` at the solution (J the
 identification Jacobian of the free columns, W the weights, including a robust loss's IRLS
 weights). With the measurements' σ given (weights ∝ 1/σ) the covariance is absolute,
-``σ_ref² (JᵀWJ)⁻¹`` with ``σ_ref`` the σ of a residual of weight 1; without, σ² is estimated from the residuals, ``Σ r² / (R − p)``. Parameters the
-data cannot determine are held at nominal and reported with ``identifiable: false`` and no std.
+``σ_ref² (JᵀWJ)⁻¹`` with ``σ_ref`` the σ of a residual of weight 1; without, σ² is estimated
+from the residuals, ``Σ r² / (R − p)``. Parameters the data cannot determine are held at
+nominal and reported with ``identifiable: false`` and no std.
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ from numpy.typing import NDArray
 
 from .identify.base import (
     FloatArray,
-    residual_layout,
     IdentifiabilityLike,
     MeasurementsLike,
     Problem,
     SolverOutput,
+    residual_layout,
 )
 from .identify.options import Options, options_to_dict
 from .identify.robust import outlier_flags
@@ -227,9 +228,16 @@ class CalibrationResult:
         }
 
 
-def _statistics(problem: Problem, x: FloatArray, ms: MeasurementsLike) -> ErrorStatistics:
+def _errors(problem: Problem, x: FloatArray, ms: MeasurementsLike) -> FloatArray:
+    """(m, k, 3) predicted − measured (m, NaN unseen); uses the problem's cached evaluators
+    (``problem.errors``) when it has them."""
+    fast = getattr(problem, "errors", None)
+    if fast is not None:
+        if ms is problem.measurements:
+            return np.asarray(fast(x), dtype=float)
+        return np.asarray(fast(x, ms), dtype=float)
     pred = np.asarray(problem.predict(x, np.asarray(ms.q)))
-    return error_statistics(point_errors(pred, np.asarray(ms.points)))
+    return point_errors(pred, np.asarray(ms.points))
 
 
 def covariance(
@@ -299,17 +307,17 @@ def build_result(
         )
     ms = problem.measurements
     val = problem.validation
+    res = _errors(problem, x, ms)
     stats = Statistics(
-        train_before=_statistics(problem, x0, ms),
-        train_after=_statistics(problem, x, ms),
-        validation_before=_statistics(problem, x0, val) if val is not None else None,
-        validation_after=_statistics(problem, x, val) if val is not None else None,
+        train_before=error_statistics(_errors(problem, x0, ms)),
+        train_after=error_statistics(res),
+        validation_before=error_statistics(_errors(problem, x0, val)) if val is not None else None,
+        validation_after=error_statistics(_errors(problem, x, val)) if val is not None else None,
     )
     outlier_k = float(getattr(options, "outlier_k", 5.0))
     flags = outlier_flags(problem, x, outlier_k)
     flags.flags.writeable = False
     pts = np.asarray(ms.points)
-    res = point_errors(np.asarray(problem.predict(x, np.asarray(ms.q))), pts)
     norms = error_norms(res)
     poses = tuple(
         PoseResidual(pid, res[j], norms[j], flags[j]) for j, pid in enumerate(ms.pose_ids)

@@ -1,0 +1,208 @@
+"""``kinecal calibrate`` and ``kinecal simulate`` end to end (CSV in, JSON out)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from kinecal.calib import robots
+from kinecal.calib.dh import DHTable
+from kinecal.calib.measurements import MeasurementSet
+from kinecal.calib.model import RobotModel
+from kinecal.cli import main
+
+TABLE3 = (
+    (0.25, -270.37, 0.32, 0.76),
+    (-90.22, -128.22, 0.79, 90.38),
+    (-0.23, -127.63, 248.77, 179.77),
+    (-89.78, -146.46, 208.14, 179.52),
+    (179.49, -166.44, 0.45, 89.29),
+    (0.73, -157.21, 0.23, 91.17),
+)
+SIGMA = 1e-5
+
+
+@pytest.fixture(scope="module")
+def csvs(tmp_path_factory):
+    nominal = robots.load("space-manipulator")
+    d = nominal.dh.to_dict(length_unit="mm", angle_unit="deg")
+    for row, (th, dd, a, al) in zip(d["joints"], TABLE3, strict=True):
+        row.update(theta=th, d=dd, a=a, alpha=al)
+    true = RobotModel.from_dh(DHTable.from_dict(d))
+    rng = np.random.default_rng(5)
+    q = nominal.random_configurations(55, rng)
+    clean = true.positions(q)
+    noisy = clean + rng.standard_normal(clean.shape) * SIGMA
+    tmp = tmp_path_factory.mktemp("cal")
+    paths = {}
+    for name, sl in (("train", slice(0, 45)), ("val", slice(45, 55))):
+        ms = MeasurementSet.create(nominal.joint_names, q[sl], noisy[sl], frame="base")
+        p = tmp / f"{name}.csv"
+        p.write_text(ms.to_csv(length_unit="mm", angle_unit="deg"))
+        paths[name] = p
+    noise = float(np.linalg.norm(noisy[45:] - clean[45:], axis=1).mean())
+    return paths, noise, tmp
+
+
+def base_args(paths, out, *extra):
+    return [
+        "calibrate",
+        "--robot",
+        "space-manipulator",
+        "--measurements",
+        str(paths["train"]),
+        "--validation",
+        str(paths["val"]),
+        "--angle-unit",
+        "deg",
+        "--length-unit",
+        "mm",
+        "--frame",
+        "base",
+        "--no-markers",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def test_calibrate_writes_result_json(csvs, capsys):
+    paths, noise, tmp = csvs
+    out = tmp / "result.json"
+    assert main(base_args(paths, out, "--method", "pso-lm", "--seed", "3")) == 0
+    summary = capsys.readouterr().out
+    assert "pso-lm: converged" in summary and "validation mean" in summary
+    doc = json.loads(out.read_text())
+    assert doc["method"] == "pso-lm" and doc["status"] == "converged"
+    assert doc["robot"] == "space-manipulator" and doc["error_model"] == "dh"
+    val = doc["statistics"]["validation"]["after"]
+    assert val["mean_mm"] <= 1.15 * noise * 1e3
+    assert doc["statistics"]["train"]["before"]["mean_mm"] > 0.5
+    params = {p["name"]: p for p in doc["parameters"]}
+    assert params["a3"]["unit"] == "mm" and params["alpha3"]["unit"] == "deg"
+    assert params["a3"]["identified"] == pytest.approx(248.77, abs=0.01)
+    assert params["theta6"]["identifiable"] is False and params["theta6"]["std"] is None
+    assert doc["identifiability"]["rank"] == sum(p["estimated"] for p in doc["parameters"])
+    assert doc["timing"]["total_s"] > 0
+
+
+def test_calibrate_to_stdout_with_options_and_progress(csvs, capsys):
+    paths, _, _ = csvs
+    args = [*base_args(paths, "x")[:-2], "--method", "lm", "--options", '{"loss": "huber"}']
+    assert main([*args, "--progress"]) == 0
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert doc["method"] == "lm" and doc["options"]["loss"] == "huber"
+    assert "lm" in cap.err and "cost" in cap.err
+
+
+def test_calibrate_rejects_unknown_option(csvs, capsys):
+    paths, _, tmp = csvs
+    rc = main(base_args(paths, tmp / "r.json", "--options", '{"particle": 3}'))
+    assert rc == 2
+    assert "unknown option" in capsys.readouterr().err
+
+
+def test_calibrate_requires_units(csvs):
+    paths, _, tmp = csvs
+    args = base_args(paths, tmp / "r.json")
+    i = args.index("--angle-unit")
+    with pytest.raises(SystemExit) as exc:
+        main(args[:i] + args[i + 2 :])
+    assert exc.value.code == 2
+
+
+def test_calibrate_wrong_joint_columns(csvs, capsys):
+    paths, _, tmp = csvs
+    bad = tmp / "bad.csv"
+    lines = paths["train"].read_text().splitlines()
+    header = lines[0].split(",")
+    drop = header.index("joint_6") if "joint_6" in header else len(header) - 4
+    bad.write_text(
+        "\n".join(",".join(c for k, c in enumerate(ln.split(",")) if k != drop) for ln in lines)
+    )
+    args = base_args({"train": bad, "val": paths["val"]}, tmp / "r.json")
+    assert main(args) == 2
+    assert "joint" in capsys.readouterr().err
+
+
+def test_calibrate_too_few_poses(csvs, capsys):
+    paths, _, tmp = csvs
+    few = tmp / "few.csv"
+    few.write_text("\n".join(paths["train"].read_text().splitlines()[:4]) + "\n")
+    assert main(base_args({"train": few, "val": paths["val"]}, tmp / "r.json")) == 2
+    assert "poses" in capsys.readouterr().err
+
+
+def test_calibrate_missing_file(tmp_path, capsys):
+    args = base_args({"train": tmp_path / "nope.csv", "val": tmp_path / "v.csv"}, "r.json")
+    assert main(args) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_simulate_then_calibrate_round_trip(tmp_path, capsys):
+    pytest.importorskip("kinecal.calib.simulate")
+    train, val, truth = tmp_path / "m.csv", tmp_path / "v.csv", tmp_path / "truth.json"
+    rc = main(
+        [
+            "simulate",
+            "--robot",
+            "ur10",
+            "--poses",
+            "50",
+            "--validation-poses",
+            "20",
+            "--frame",
+            "tracker",
+            "--marker",
+            "15,150,-20",
+            "--sigma-mm",
+            "0.02",
+            "--angle-unit",
+            "deg",
+            "--length-unit",
+            "mm",
+            "--seed",
+            "4",
+            "--out",
+            str(train),
+            "--validation-out",
+            str(val),
+            "--truth-out",
+            str(truth),
+        ]
+    )
+    assert rc == 0
+    assert train.read_text().count("\n") >= 51 and val.read_text().count("\n") >= 21
+    t = json.loads(truth.read_text())
+    assert t["robot"] == "ur10" and t["markers_mm"] == [[15.0, 150.0, -20.0]]
+    assert math.isclose(t["T_tracker_base_mm"][0][3], 2000.0)
+    out = tmp_path / "r.json"
+    rc = main(
+        [
+            "calibrate",
+            "--robot",
+            "ur10",
+            "--measurements",
+            str(train),
+            "--validation",
+            str(val),
+            "--angle-unit",
+            "deg",
+            "--length-unit",
+            "mm",
+            "--frame",
+            "tracker",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert doc["error_model"] == "joint-placement" and doc["status"] == "converged"
+    # σ = 0.02 mm: validation mean at the noise level (≈ 1.6 σ = 0.032 mm)
+    assert doc["statistics"]["validation"]["after"]["mean_mm"] <= 0.045
+    assert doc["statistics"]["validation"]["before"]["mean_mm"] > 0.5
