@@ -63,7 +63,7 @@ class NNOptions:
     activation: str = "tanh"
     solver: str = "lbfgs"
     l2: float = 1e-3
-    max_iter: int = 3000
+    max_iter: int = 1000
     seed: int = 0
 
     def __post_init__(self) -> None:
