@@ -1,0 +1,121 @@
+"""``kinecal worker [--concurrency N] [--loglevel LEVEL]``: a Celery worker of the distributed
+runner (``KINECAL_RUNNER=celery``).
+
+The worker reads the same ``KINECAL_*`` variables as the service (``KINECAL_BROKER_URL``,
+``KINECAL_DATABASE_URL``, ``KINECAL_JOB_*``, ``KINECAL_CELERY_*``). Start as many as you like, on
+any machine that reaches the broker and the database; each runs ``--concurrency`` jobs at a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from typing import Any
+
+#: Numerical libraries get one thread per job process: parallelism comes from the pool.
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def register(sub: Any) -> None:
+    worker = sub.add_parser(
+        "worker",
+        help="run a Celery worker of the distributed runner (KINECAL_RUNNER=celery)",
+        description="Run a Celery worker that executes calibration jobs sent by kinecal API "
+        "instances. Configuration: KINECAL_BROKER_URL (redis://host:6379/0), "
+        "KINECAL_DATABASE_URL (postgresql+psycopg://user@host/db, shared with the API), "
+        "KINECAL_JOB_TIME_LIMIT_S, KINECAL_JOB_KILL_GRACE_S, KINECAL_JOB_MAX_ATTEMPTS, "
+        "KINECAL_CELERY_QUEUE, KINECAL_CELERY_LEASE_S.",
+    )
+    worker.add_argument(
+        "--concurrency",
+        type=int,
+        default=None,
+        help="jobs run at the same time (pool processes; default KINECAL_WORKERS = the cores)",
+    )
+    worker.add_argument(
+        "--loglevel",
+        default=None,
+        choices=["debug", "info", "warning", "error", "critical"],
+        type=str.lower,
+        help="log level (default KINECAL_LOG_LEVEL = info)",
+    )
+    worker.add_argument(
+        "--hostname",
+        default=None,
+        help="Celery node name (default kinecal-<pid>@<host>; must be unique in the fleet)",
+    )
+    worker.add_argument("--broker-url", default=None, help="broker URL (KINECAL_BROKER_URL)")
+    worker.add_argument(
+        "--database-url", default=None, help="SQLAlchemy URL (KINECAL_DATABASE_URL)"
+    )
+    worker.add_argument(
+        "--schema-wait",
+        type=float,
+        default=120.0,
+        help="seconds to wait for the API to create/migrate the database schema (default 120)",
+    )
+    worker.set_defaults(handler=run_worker_command)
+
+
+def _wait_for_schema(database_url: str, timeout_s: float) -> bool:
+    from ..store import Database
+    from ..store.db import current_revision, head_revision
+
+    head = head_revision()
+    db = Database(database_url)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while True:
+            try:
+                if current_revision(db.engine) == head:
+                    return True
+            except Exception as exc:  # database not up yet
+                logging.getLogger("kinecal.worker").info("waiting for the database: %s", exc)
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(1.0)
+    finally:
+        db.dispose()
+
+
+def run_worker_command(args: argparse.Namespace) -> int:
+    for variable in _THREAD_VARIABLES:
+        os.environ.setdefault(variable, "1")
+    from ..settings import Settings
+
+    overrides: dict[str, Any] = {"runner": "celery"}
+    if args.concurrency is not None:
+        overrides["workers"] = args.concurrency
+    if args.loglevel is not None:
+        overrides["log_level"] = args.loglevel
+    if args.broker_url is not None:
+        overrides["broker_url"] = args.broker_url
+    if args.database_url is not None:
+        overrides["database_url"] = args.database_url
+    settings = Settings(**overrides)
+    logging.basicConfig(
+        level=settings.log_level.upper(),
+        format="%(asctime)s %(levelname)s %(name)s[%(process)d] %(message)s",
+    )
+    if not _wait_for_schema(settings.database_url, args.schema_wait):
+        print(
+            "kinecal: error: the database schema is missing or not at the newest revision; "
+            "start the API (kinecal serve) once against this database first",
+            file=sys.stderr,
+        )
+        return 2
+    # Import the numerical core before the pool forks, so that no job pays for it.
+    from ..calib import export, identify, measurements, problem  # noqa: F401
+    from ..jobs import pipeline  # noqa: F401
+    from ..jobs.celery import run_worker
+
+    run_worker(
+        settings,
+        concurrency=settings.workers,
+        loglevel=settings.log_level,
+        nodename=args.hostname,
+    )
+    return 0
