@@ -31,6 +31,11 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=_default_workers, ge=1, le=256)
     #: Broker URL of a distributed runner (Celery on Redis).
     broker_url: str = "redis://127.0.0.1:6379/0"
+    #: Celery queue (Redis list) the distributed runner sends job ids to.
+    celery_queue: str = "kinecal"
+    #: Seconds a Celery worker's heartbeat lease on its running job lives without renewal; a job
+    #: whose lease expired is re-queued (its worker died).
+    celery_lease_s: float = Field(default=10.0, gt=0)
     #: Wall-clock limit of one job attempt, seconds. Past it the job ends ``failed``.
     job_time_limit_s: float = Field(default=600.0, gt=0)
     #: Extra seconds a job past its limit (or canceled) gets to stop cooperatively before its

@@ -44,6 +44,10 @@ log = logging.getLogger("kinecal.jobs")
 EXPORT_CHECK_TOLERANCE_M = 1e-9
 
 
+#: Names of exceptions a runner raises asynchronously inside a job past its time limit
+#: (Celery's soft time limit): the job ends ``failed`` with code ``time-limit``.
+RUNNER_TIME_LIMIT_ERRORS: frozenset[str] = frozenset({"SoftTimeLimitExceeded"})
+
 _URDF_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
@@ -269,6 +273,10 @@ def run_job(
         error = {"code": exc.code, "message": exc.message, "errors": list(exc.errors)}
         return _finish(db, spec, attempt, "failed", error=error)
     except Exception as exc:
+        if type(exc).__name__ in RUNNER_TIME_LIMIT_ERRORS:
+            message = f"time limit of {spec.time_limit_s:g} s exceeded ({type(exc).__name__})"
+            error = {"code": "time-limit", "message": message}
+            return _finish(db, spec, attempt, "failed", error=error)
         log.exception("job %s failed with an internal error", job_id)
         error = {
             "code": "internal-error",

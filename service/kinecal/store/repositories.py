@@ -277,7 +277,9 @@ class JobRepository:
         """Running jobs (of ``workers``, or all) whose worker is gone: back to ``queued``, or
         ``failed`` once ``max_attempts`` are used, or ``canceled`` if a cancel was requested.
         Returns ``{job_id: new status}``."""
-        query = select(JobRow).where(JobRow.status == "running")
+        # FOR UPDATE (PostgreSQL): a concurrent finish/claim/requeue of the same row commits
+        # first and the row is re-checked, so a stale reader never overwrites a newer state.
+        query = select(JobRow).where(JobRow.status == "running").with_for_update()
         if workers is not None:
             query = query.where(JobRow.worker.in_(list(workers)))
         outcome: dict[str, str] = {}
