@@ -1,0 +1,124 @@
+"""The public ABB IRB 120 laser-tracker data of Wu et al. 2015 (issue 7, item 5).
+
+The data are read at run time from ``<repo>/../shared/data/abb-irb120-wu2015-poe`` (or
+``$KINECAL_SHARED_DATA``); they are never copied into the repository. Without them the tests are
+skipped with the reason (``pytest -ra`` shows it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinecal.calib.compliance import ComplianceOptions, Payload
+from kinecal.calib.datasets import (
+    SHARED_DATA_ENV,
+    calibrate_wu2015,
+    load_wu2015,
+    wu2015_available,
+    wu2015_path,
+)
+from kinecal.calib.errors import InvalidInput
+from kinecal.calib.importers import import_measurements
+from kinecal.calib.robust import RobustOptions
+
+AVAILABLE, REASON = wu2015_available()
+pytestmark = pytest.mark.skipif(not AVAILABLE, reason=REASON or "Wu 2015 data available")
+
+#: The compliance model of the Wu bench: J2 and J3, deflection ∝ the gravity torque of a point
+#: load at the flange (the bundled URDF has no inertias; the load's mass only scales c).
+COMPLIANCE = ComplianceOptions(joints=("joint_2", "joint_3"), payload=Payload(1.0))
+
+
+@pytest.fixture(scope="module")
+def wu():
+    return load_wu2015()
+
+
+def test_loader_shapes_units_and_markers(wu):
+    cal, test = wu.calibration, wu.test
+    assert cal.frame == test.frame == "tracker"
+    assert cal.q.shape == (36, 6) and cal.points.shape == (36, 3, 3)
+    assert cal.markers == ("P1", "P2", "P3") and cal.n_points == 108
+    assert test.markers == ("T1", "T2") and test.n_poses == 40 and test.n_points == 40
+    assert test.seen[:10, 0].all() and not test.seen[:10, 1].any()
+    assert test.seen[10:, 1].all() and not test.seen[10:, 0].any()
+    # SI: joint angles in rad (|q| < π), points in m (the arm is ~0.6 m from the tracker origin)
+    assert np.abs(cal.q).max() < np.pi
+    assert 0.3 < np.linalg.norm(cal.points, axis=2).mean() < 1.5
+    # zero-configuration points parsed from SOURCE.md: the two test markers differ by ~1.3 mm
+    d = np.linalg.norm(wu.zero_points["T2"] - wu.zero_points["T1"])
+    assert 1.0e-3 < d < 1.5e-3
+    np.testing.assert_allclose(wu.zero_points["T1"], [-0.082538708, 0.502156798, 0.652749355])
+    T = wu.T_tracker_base_measured
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    assert T[2, 2] > 0.9999  # the base z axis is (nearly) the tracker's z axis
+
+
+def test_the_raw_csvs_import_through_the_generic_importer(wu):
+    """The dataset's own files (no header, row order, 3 points per pose) through the importer."""
+    folder = wu2015_path()
+    ms = import_measurements(
+        "points",
+        (folder / "csv" / "CaliPosition.csv").read_bytes(),
+        joint_log=(folder / "csv" / "CaliJointAngles.csv").read_bytes(),
+        joint_names=wu.calibration.joint_names,
+        angle_unit="deg",
+        length_unit="mm",
+        header_row=None,
+        x=0,
+        y=1,
+        z=2,
+        pose=None,
+        marker=None,
+        markers=("P1", "P2", "P3"),
+        log_header_row=None,
+        log_pose=None,
+        log_joints=(0, 1, 2, 3, 4, 5),
+    )
+    np.testing.assert_allclose(ms.points, wu.calibration.points, atol=1e-15)
+    np.testing.assert_allclose(ms.q, wu.calibration.q, atol=1e-15)
+    assert ms.markers == wu.calibration.markers
+
+
+def test_missing_folder_is_reported_with_its_path(tmp_path, monkeypatch):
+    monkeypatch.setenv(SHARED_DATA_ENV, str(tmp_path))
+    ok, reason = wu2015_available()
+    assert not ok and str(tmp_path) in reason and SHARED_DATA_ENV in reason
+    with pytest.raises(InvalidInput, match="not found"):
+        load_wu2015()
+
+
+def test_geometric_calibration_beats_the_nominal_model(wu):
+    ev = calibrate_wu2015(wu)
+    assert ev.before.mean > 4e-3  # nominal model, measured base frame
+    assert ev.registered.mean > 4e-3  # nominal geometry, best registration: still > 4 mm
+    assert ev.after.mean < 0.35e-3  # a plain geometric fit: ~0.32 mm
+    assert ev.after.errors.shape == (40,)
+    assert ev.result.statistics.train_after.mean < 0.25e-3
+    # the identified registration is close to the authors' separately measured base frame
+    # (up to what the first joint absorbs: a rotation about z and a shift along z)
+    assert ev.registration_delta[0] < 5.0 and ev.registration_delta[1] < 2.0
+
+
+def test_compliance_brings_the_test_points_under_a_quarter_millimetre(wu):
+    ev = calibrate_wu2015(wu, compliance=COMPLIANCE)
+    assert ev.after.mean <= 0.25e-3
+    assert ev.after.max < 0.5e-3
+    report = {c.joint: c for c in ev.compliance}
+    assert set(report) == {"joint_2", "joint_3"}
+    assert report["joint_2"].compliance > 3 * report["joint_2"].std  # clearly identified
+    js = ev.to_json()
+    assert js["after"]["mean_mm"] == pytest.approx(ev.after.mean * 1e3)
+    assert js["after"]["max_mm"] == pytest.approx(ev.after.max * 1e3)
+
+
+def test_robust_fit_on_real_data_reports_what_it_flags(wu):
+    ev = calibrate_wu2015(wu, compliance=COMPLIANCE, robust=RobustOptions())
+    fit = ev.robust
+    assert fit is not None and fit.stable
+    # real data: at most a few points flagged, each reported with its error
+    assert len(fit.outlier_poses) + len(fit.outlier_points) <= 3
+    for p in fit.outlier_points:
+        assert p.score > RobustOptions().threshold_k and p.error > 0.3e-3
+    assert ev.after.mean <= 0.25e-3
