@@ -23,7 +23,7 @@ from kinecal.calib.importers import import_measurements
 from kinecal.calib.robust import RobustOptions
 
 AVAILABLE, REASON = wu2015_available()
-pytestmark = pytest.mark.skipif(not AVAILABLE, reason=REASON or "Wu 2015 data available")
+needs_data = pytest.mark.skipif(not AVAILABLE, reason=REASON or "Wu 2015 data available")
 
 #: The compliance model of the Wu bench: J2 and J3, deflection ∝ the gravity torque of a point
 #: load at the flange (the bundled URDF has no inertias; the load's mass only scales c).
@@ -35,6 +35,7 @@ def wu():
     return load_wu2015()
 
 
+@needs_data
 def test_loader_shapes_units_and_markers(wu):
     cal, test = wu.calibration, wu.test
     assert cal.frame == test.frame == "tracker"
@@ -55,6 +56,7 @@ def test_loader_shapes_units_and_markers(wu):
     assert T[2, 2] > 0.9999  # the base z axis is (nearly) the tracker's z axis
 
 
+@needs_data
 def test_the_raw_csvs_import_through_the_generic_importer(wu):
     """The dataset's own files (no header, row order, 3 points per pose) through the importer."""
     folder = wu2015_path()
@@ -89,6 +91,7 @@ def test_missing_folder_is_reported_with_its_path(tmp_path, monkeypatch):
         load_wu2015()
 
 
+@needs_data
 def test_geometric_calibration_beats_the_nominal_model(wu):
     ev = calibrate_wu2015(wu)
     assert ev.before.mean > 4e-3  # nominal model, measured base frame
@@ -101,6 +104,7 @@ def test_geometric_calibration_beats_the_nominal_model(wu):
     assert ev.registration_delta[0] < 5.0 and ev.registration_delta[1] < 2.0
 
 
+@needs_data
 def test_compliance_brings_the_test_points_under_a_quarter_millimetre(wu):
     ev = calibrate_wu2015(wu, compliance=COMPLIANCE)
     assert ev.after.mean <= 0.25e-3
@@ -113,6 +117,7 @@ def test_compliance_brings_the_test_points_under_a_quarter_millimetre(wu):
     assert js["after"]["max_mm"] == pytest.approx(ev.after.max * 1e3)
 
 
+@needs_data
 def test_robust_fit_on_real_data_reports_what_it_flags(wu):
     ev = calibrate_wu2015(wu, compliance=COMPLIANCE, robust=RobustOptions())
     fit = ev.robust
