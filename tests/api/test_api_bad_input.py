@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -408,7 +407,3 @@ def test_idempotent_uploads(
     r = client.post("/v1/robots", json={"name": "sm", "dh": dh_table()})
     assert r.status_code == 200 and r.json()["id"] == robot_id
     assert counts(db) == before
-
-
-def test_paths_in_fixture_files() -> None:
-    assert Path(__file__).with_name("kinecal_testkit.py").exists()

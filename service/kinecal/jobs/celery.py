@@ -158,7 +158,7 @@ def create_celery_app(settings: Settings) -> Celery:
     @app.task(name=TASK_NAME, bind=True, base=JobTask, max_retries=None)
     def run_job_task(self: Task, job_id: str) -> str:
         try:
-            return fleet.execute(job_id, str(self.request.id))
+            return f"{job_id}: {fleet.execute(job_id, str(self.request.id))}"
         except _TransientError as exc:
             # Database or broker unreachable before the job was claimed: try again later.
             retries = int(self.request.retries or 0)

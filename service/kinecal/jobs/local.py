@@ -42,6 +42,7 @@ from ..store import Database, JobRepository
 log = logging.getLogger("kinecal.jobs.local")
 
 _PR_SET_PDEATHSIG = 1
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def worker_name(pid: int) -> str:
@@ -247,10 +248,14 @@ class LocalRunner:
             progress_interval_s=self.settings.progress_interval_s,
             log_level=self.settings.log_level,
         )
+        env = dict(os.environ)
+        for var in _THREAD_VARS:  # one process per core: no oversubscribed BLAS thread pools
+            env.setdefault(var, "1")
         process = subprocess.Popen(
             [sys.executable, "-m", "kinecal.jobs.local", config.to_json()],
             stdin=subprocess.PIPE,
             close_fds=True,
+            env=env,
         )
         with self._lock:
             self._workers[worker_name(process.pid)] = process

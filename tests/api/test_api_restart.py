@@ -1,0 +1,88 @@
+"""Kill the server process while jobs run, start it again: every job reaches a terminal state,
+no upload is lost, the workers died with the server."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import httpx
+from kinecal_testkit import (
+    TERMINAL,
+    Server,
+    dh_table,
+    measurement_body,
+    perturbed_table,
+    pid_gone_within,
+    random_q_deg,
+    simulate_points_mm,
+)
+
+
+def test_kill_and_restart(tmp_path: Path) -> None:
+    db_path = tmp_path / "kinecal.db"
+    first = Server(db_path, workers=2).start()
+    try:
+        client = httpx.Client(base_url=first.url, timeout=30)
+        robot = client.post("/v1/robots", json={"name": "arm", "dh": dh_table()}).json()
+        q = random_q_deg(40, seed=21)
+        body = measurement_body(q, simulate_points_mm(perturbed_table(2), q, sigma_mm=0.01, seed=3))
+        r = client.post(f"/v1/robots/{robot['id']}/measurements", json=body)
+        assert r.status_code == 201
+        upload = r.json()
+        # jobs long enough (~1 s each) that two are running when the server dies
+        jobs = []
+        for seed in range(4):
+            r = client.post(
+                "/v1/jobs",
+                json={
+                    "robot_id": robot["id"],
+                    "measurement_id": upload["id"],
+                    "method": "pso",
+                    "options": {"iterations": 800},
+                    "seed": seed,
+                },
+            )
+            assert r.status_code == 202
+            jobs.append(r.json()["id"])
+        deadline = time.monotonic() + 30
+        running: list[str] = []
+        while time.monotonic() < deadline and len(running) < 2:
+            running = [
+                j["id"]
+                for j in client.get("/v1/jobs", params={"status": "running"}).json()["items"]
+            ]
+            time.sleep(0.05)
+        assert len(running) == 2
+        # an upload acknowledged just before the crash
+        r = client.post(
+            f"/v1/robots/{robot['id']}/measurements", json=dict(body, poses=body["poses"][:20])
+        )
+        assert r.status_code == 201
+        late_upload = r.json()
+        workers = first.worker_pids()
+        assert len(workers) == 2
+        with pid_gone_within(workers, timeout=10):
+            first.kill()
+    finally:
+        first.stop()
+
+    with Server(db_path, workers=2) as second:
+        client = httpx.Client(base_url=second.url, timeout=30)
+        deadline = time.monotonic() + 90
+        states: dict[str, dict] = {}
+        while time.monotonic() < deadline:
+            states = {j: client.get(f"/v1/jobs/{j}").json() for j in jobs}
+            if all(s["status"] in TERMINAL for s in states.values()):
+                break
+            time.sleep(0.2)
+        assert all(s["status"] == "succeeded" for s in states.values()), states
+        for job_id in running:  # interrupted attempts were re-queued and ran again
+            assert states[job_id]["attempts"] == 2
+            assert states[job_id]["result"]["job"]["attempt"] == 2
+        for item in (upload, late_upload):
+            got = client.get(f"/v1/measurements/{item['id']}")
+            assert got.status_code == 200 and got.json()["sha256"] == item["sha256"]
+        assert client.get(f"/v1/robots/{robot['id']}").json()["sha256"] == robot["sha256"]
+        health = client.get("/v1/health").json()
+        assert health["jobs"]["succeeded"] == len(jobs) and health["jobs"]["running"] == 0

@@ -1,0 +1,256 @@
+"""The store on SQLite and on the real PostgreSQL (127.0.0.1:5432, database ``test``, a
+throwaway schema per run): migrations, job transitions under concurrency, ownership, JSON."""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import uuid
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from sqlalchemy import create_engine, inspect, text
+
+from kinecal.store import (
+    Database,
+    JobRepository,
+    JobRow,
+    MeasurementRow,
+    RobotRepository,
+    RobotRow,
+)
+from kinecal.store.db import current_revision, head_revision
+from kinecal.store.models import Base
+from kinecal.store.repositories import content_sha256, new_id
+
+PG_URL = os.environ.get(
+    "KINECAL_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+)
+
+
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def db(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Database]:
+    if request.param == "sqlite":
+        path: Path = tmp_path_factory.mktemp("store") / "kinecal.db"
+        database = Database(f"sqlite:///{path}")
+        database.migrate()
+        yield database
+        database.dispose()
+        return
+    schema = f"kinecal_test_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(PG_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+    database = Database(f"{PG_URL}?options=-csearch_path%3D{schema}")
+    try:
+        database.migrate()
+        yield database
+    finally:
+        database.dispose()
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+        admin.dispose()
+
+
+@pytest.fixture(scope="module")
+def measurement(db: Database) -> str:
+    row = MeasurementRow(
+        id=new_id("ms"),
+        robot_id="ur5",
+        sha256="0" * 64,
+        frame="base",
+        n_poses=1,
+        n_markers=1,
+        data={"q": [[0.0] * 6]},
+        warnings=[],
+    )
+    with db.session() as s:
+        s.add(row)
+    return row.id
+
+
+def add_jobs(db: Database, measurement: str, n: int, **fields: object) -> list[str]:
+    ids = []
+    with db.session() as s:
+        for _ in range(n):
+            row = JobRow(
+                id=new_id("job"),
+                robot_id="ur5",
+                measurement_id=measurement,
+                method="lm",
+                error_model="joint-placement",
+                options={},
+                seed=0,
+                time_limit_s=60.0,
+                status="queued",
+                cancel_requested=False,
+                attempts=0,
+                **fields,
+            )
+            s.add(row)
+            ids.append(row.id)
+    return ids
+
+
+def test_migrations_match_the_models(db: Database) -> None:
+    assert current_revision(db.engine) == head_revision() == "0001"
+    db.migrate()  # idempotent
+    with db.engine.connect() as conn:
+        diffs = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+        assert diffs == []
+        tables = set(inspect(conn).get_table_names())
+    assert {"robots", "plans", "measurements", "jobs", "alembic_version"} <= tables
+
+
+def test_concurrent_claims_take_each_job_once(db: Database, measurement: str) -> None:
+    ids = add_jobs(db, measurement, 30)
+    claimed: list[tuple[str, str]] = []
+    lock = threading.Lock()
+
+    def worker(name: str) -> None:
+        while True:
+            with db.session() as s:
+                got = JobRepository(s).claim_next(name)
+            if got is None:
+                return
+            with lock:
+                claimed.append((got[0], name))
+
+    threads = [threading.Thread(target=worker, args=(f"w{i}",)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    mine = [c for c in claimed if c[0] in set(ids)]
+    assert sorted(c[0] for c in mine) == sorted(ids)  # every job, exactly once
+    with db.session() as s:
+        rows = [JobRepository(s).get(i) for i in ids]
+        assert all(r is not None and r.status == "running" and r.attempts == 1 for r in rows)
+
+
+def test_only_the_owning_attempt_finishes(db: Database, measurement: str) -> None:
+    (job_id,) = add_jobs(db, measurement, 1)
+    with db.session() as s:
+        repo = JobRepository(s)
+        assert repo.claim(job_id, "a") == 1
+        assert repo.claim(job_id, "b") is None  # already running
+        assert repo.requeue_running(max_attempts=3, workers=["a"], reason="test") == {
+            job_id: "queued"
+        }
+        assert repo.claim(job_id, "b") == 2
+        assert not repo.finish(job_id, 1, "succeeded", result={"x": 1})  # stale attempt
+        assert repo.should_stop(job_id, 1) and not repo.should_stop(job_id, 2)
+        assert repo.finish(job_id, 2, "succeeded", result={"x": 2.5, "bad": math.nan})
+        assert not repo.finish(job_id, 2, "failed", error={"code": "x", "message": "y"})
+    with db.session() as s:
+        row = JobRepository(s).get(job_id)
+        assert row is not None
+        assert row.status == "succeeded" and row.result == {"x": 2.5, "bad": None}
+        assert row.worker is None and row.finished_at is not None
+        assert row.finished_at.tzinfo is not None
+        assert abs((datetime.now(UTC) - row.finished_at).total_seconds()) < 60
+
+
+def test_cancel_and_progress(db: Database, measurement: str) -> None:
+    queued, running, done = add_jobs(db, measurement, 3)
+    with db.session() as s:
+        repo = JobRepository(s)
+        assert repo.claim(running, "w") == 1
+        assert repo.claim(done, "w") == 1
+        assert repo.finish(done, 1, "succeeded", result={})
+        assert not repo.report_progress(running, 1, "lm", 3, 1.5e-6)
+        assert repo.request_cancel(queued) == "canceled"
+        assert repo.request_cancel(running) == "running"
+        assert repo.request_cancel(done) == "succeeded"
+        assert repo.request_cancel("job_unknown") is None
+        assert repo.report_progress(running, 1, "lm", 4, math.inf)  # stop now
+    with db.session() as s:
+        repo = JobRepository(s)
+        r = repo.get(running)
+        assert r is not None and r.phase == "lm" and r.iteration == 4 and r.cost is None
+        q = repo.get(queued)
+        assert q is not None and q.started_at is None and q.finished_at is not None
+        d = repo.get(done)
+        assert d is not None and d.status == "succeeded" and not d.cancel_requested
+
+
+def test_requeue_gives_up_after_max_attempts(db: Database, measurement: str) -> None:
+    young, old = add_jobs(db, measurement, 2)
+    with db.session() as s:
+        repo = JobRepository(s)
+        repo.claim(young, "gone")
+        repo.claim(old, "gone")
+    with db.session() as s:
+        row = JobRepository(s).get(old)
+        assert row is not None
+        row.attempts = 3
+    with db.session() as s:
+        out = JobRepository(s).requeue_running(max_attempts=3, workers=["gone"], reason="died")
+    assert out == {young: "queued", old: "failed"}
+    with db.session() as s:
+        row = JobRepository(s).get(old)
+        assert row is not None and row.error is not None
+        assert row.error["code"] == "worker-lost" and "3 attempt" in row.error["message"]
+
+
+def test_list_filters_and_counts(db: Database, measurement: str) -> None:
+    add_jobs(db, measurement, 2)
+    with db.session() as s:
+        repo = JobRepository(s)
+        rows, total = repo.list(status=["queued"], robot_id="ur5", limit=1)
+        assert len(rows) == 1 and total >= 2
+        _, none = repo.list(robot_id="nobody")
+        assert none == 0
+        counts = repo.counts()
+        assert counts["queued"] >= 2 and sum(counts.values()) >= total
+
+
+def test_a_failed_transaction_stores_nothing(db: Database) -> None:
+    sha = content_sha256({"robot": "x", "n": 1})
+    row = RobotRow(
+        id=f"rb_{sha[:24]}",
+        sha256=sha,
+        name="x",
+        source="urdf",
+        urdf="<robot/>",
+        dh=None,
+        base_frame="a",
+        tool_frame="b",
+        joint_names=[],
+        warnings=[],
+    )
+    with pytest.raises(RuntimeError), db.session() as s:
+        RobotRepository(s).add(row)
+        raise RuntimeError("boom")
+    with db.session() as s:
+        assert RobotRepository(s).get(row.id) is None
+    with db.session() as s:
+        _, created = RobotRepository(s).add(row)
+        assert created
+    copy = RobotRow(
+        id=row.id,
+        sha256=sha,
+        name="x",
+        source="urdf",
+        urdf="<robot/>",
+        dh=None,
+        base_frame="a",
+        tool_frame="b",
+        joint_names=[],
+        warnings=[],
+    )
+    with db.session() as s:
+        again, created = RobotRepository(s).add(copy)
+        assert not created and again.id == row.id  # content-addressed: the same row
+
+
+def test_content_hash_is_canonical() -> None:
+    assert content_sha256({"a": 1, "b": [1.0, 2]}) == content_sha256({"b": [1.0, 2], "a": 1})
+    assert content_sha256({"a": 1}) != content_sha256({"a": 2})
