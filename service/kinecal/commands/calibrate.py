@@ -65,6 +65,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--seed", type=int, help="random seed (default: the options' seed, 0)")
     p.add_argument("--out", type=Path, help="result JSON (default: stdout)")
     p.add_argument("--progress", action="store_true", help="print every iteration on stderr")
+    p.add_argument(
+        "--report", type=Path, help="also write the self-contained HTML report (e.g. out.html)"
+    )
     p.set_defaults(handler=cmd_calibrate)
 
     s = sub.add_parser(
@@ -217,6 +220,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     else:
         print(text)
         print(summary, file=sys.stderr)
+    if args.report:
+        from ..report import render_report
+
+        args.report.write_text(render_report(result, problem=problem), encoding="utf-8")
+        print(f"wrote {args.report}", file=sys.stderr if not args.out else sys.stdout)
     return 0
 
 
