@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
+from http import HTTPStatus
+from typing import Any
 
 from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
 from .. import __version__
@@ -20,6 +23,7 @@ from ..settings import Settings
 from ..store import Database
 from .errors import BodySizeLimit, install_error_handlers
 from .routes import health, jobs, measurements, plans, robots
+from .schemas import Problem
 
 log = logging.getLogger("kinecal.api")
 
@@ -36,6 +40,48 @@ field-level `errors` list (`loc` is the path of the field, row or unit at fault)
 
 def _operation_id(route: APIRoute) -> str:
     return route.name
+
+
+def _with_problems(app: FastAPI) -> Callable[[], dict[str, Any]]:
+    """``app.openapi`` with every error response documented as problem+json (RFC 9457)."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        document = get_openapi(
+            title=app.title,
+            version=app.version,
+            summary=app.summary,
+            description=app.description,
+            routes=app.routes,
+        )
+        schemas = document.setdefault("components", {}).setdefault("schemas", {})
+        problem = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
+        schemas.update(problem.pop("$defs", {}))
+        schemas["Problem"] = problem
+        ref = {"$ref": "#/components/schemas/Problem"}
+        for path_item in document.get("paths", {}).values():
+            for operation in path_item.values():
+                responses = operation.setdefault("responses", {})
+                if operation.get("requestBody"):
+                    responses.setdefault("413", {})
+                responses.setdefault("500", {})
+                for status, response in responses.items():
+                    if int(status) < 400:
+                        continue
+                    phrase = HTTPStatus(int(status)).phrase
+                    if not response.get("description") or response["description"] in (
+                        "Validation Error",
+                        "Successful Response",
+                    ):
+                        response["description"] = phrase
+                    response["content"] = {"application/problem+json": {"schema": dict(ref)}}
+        for unused in ("HTTPValidationError", "ValidationError"):
+            schemas.pop(unused, None)
+        app.openapi_schema = document
+        return document
+
+    return openapi
 
 
 def create_app(settings: Settings | None = None, *, runner: JobRunner | None = None) -> FastAPI:
@@ -79,4 +125,5 @@ def create_app(settings: Settings | None = None, *, runner: JobRunner | None = N
     app.add_middleware(BodySizeLimit, limit=settings.max_request_bytes)
     for module in (health, robots, plans, measurements, jobs):
         app.include_router(module.router)
+    app.openapi = _with_problems(app)  # type: ignore[method-assign]
     return app

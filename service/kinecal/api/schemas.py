@@ -26,6 +26,27 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+# --------------------------------------------------------------------------------------- errors
+
+
+class ProblemItem(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    loc: list[str | int] = Field(description="Path of the field, row or unit at fault.")
+    msg: str
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details (``application/problem+json``) with field-level errors."""
+
+    type: str = Field(description="urn:kinecal:problem:<code>")
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[ProblemItem]
+
+
 # --------------------------------------------------------------------------------------- health
 
 
