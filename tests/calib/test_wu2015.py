@@ -99,9 +99,10 @@ def test_geometric_calibration_beats_the_nominal_model(wu):
     assert ev.after.mean < 0.35e-3  # a plain geometric fit: ~0.32 mm
     assert ev.after.errors.shape == (40,)
     assert ev.result.statistics.train_after.mean < 0.25e-3
-    # the identified registration is close to the authors' separately measured base frame
-    # (up to what the first joint absorbs: a rotation about z and a shift along z)
-    assert ev.registration_delta[0] < 5.0 and ev.registration_delta[1] < 2.0
+    # the identified J1 axis (registration ∘ J1 placement) agrees with the authors' separately
+    # measured base frame: their origin lies on it, their z axis is its direction
+    assert ev.base_axis_delta[0] < 0.5  # mm
+    assert ev.base_axis_delta[1] < 0.05  # deg
 
 
 @needs_data

@@ -401,8 +401,11 @@ class Wu2015Evaluation:
     calibration gains beyond registration); ``after``: the calibrated model. ``result``: the
     solve (a :class:`~kinecal.calib.result.CalibrationResult`); ``robust``: the
     :class:`~kinecal.calib.robust.RobustFit` when asked for; ``compliance``: per-joint report
-    (empty when off). ``registration_delta``: (mm, deg) between the identified and the measured
-    base frame. ``test_offsets``: (2, 3) m, the test markers in the tool frame.
+    (empty when off). ``base_axis_delta``: (mm, deg) between the identified J1 axis (in the
+    tracker frame) and the authors' measured one: distance of their base origin from the
+    identified axis line, angle between the directions (the split of the base pose between the
+    registration and J1's placement is not identifiable; the axis is). ``test_offsets``: (2, 3)
+    m, the test markers in the tool frame.
     """
 
     before: HeldOutErrors
@@ -411,7 +414,7 @@ class Wu2015Evaluation:
     result: Any
     robust: Any
     compliance: tuple[Any, ...]
-    registration_delta: tuple[float, float]
+    base_axis_delta: tuple[float, float]
     test_offsets: NDArray[np.float64]
     offsets_mode: str
 
@@ -423,9 +426,9 @@ class Wu2015Evaluation:
             "after": self.after.to_json(),
             "offsets_mode": self.offsets_mode,
             "train_after": {"mean_mm": train.mean * 1e3, "max_mm": train.max * 1e3},
-            "registration_vs_measured": {
-                "translation_mm": self.registration_delta[0],
-                "rotation_deg": self.registration_delta[1],
+            "j1_axis_vs_measured": {
+                "offset_mm": self.base_axis_delta[0],
+                "angle_deg": self.base_axis_delta[1],
             },
             "compliance": [c.to_json() for c in self.compliance],
             "robust": None if self.robust is None else self.robust.to_json(),
@@ -451,8 +454,6 @@ def calibrate_wu2015(
     :class:`~kinecal.calib.robust.RobustOptions` or True for the defaults (None: plain solve).
     ``offsets``: how the test markers' offsets are obtained (:func:`held_out_marker_offsets`).
     """
-    import pinocchio as pin
-
     from . import robots
     from .compliance import compliance_report, with_compliance
     from .error_model import ErrorModelOptions
@@ -480,11 +481,14 @@ def calibrate_wu2015(
     )
     reg = solve(geometry_fixed, "lm")
     T = np.asarray(problem.T_tracker_base(x))
-    D = np.linalg.solve(dataset.T_tracker_base_measured, T)
-    delta = (
-        float(np.linalg.norm(D[:3, 3]) * 1e3),
-        float(np.degrees(np.linalg.norm(pin.log3(D[:3, :3])))),
-    )
+    corrected = problem.apply(x)
+    T_j1 = T @ corrected.joint_frames(np.zeros(corrected.n_dof))[0]
+    axis = T_j1[:3, :3] @ np.asarray(corrected.joints[0].axis, dtype=float)
+    Tm = dataset.T_tracker_base_measured
+    d = Tm[:3, 3] - T_j1[:3, 3]
+    offset = float(np.linalg.norm(d - axis * float(d @ axis)))
+    angle = float(np.degrees(np.arccos(np.clip(abs(float(axis @ Tm[:3, 2])), -1.0, 1.0))))
+    delta = (offset * 1e3, angle)
     return Wu2015Evaluation(
         before=nominal_test_errors(dataset, mdl),
         registered=evaluate_test_points(
@@ -498,7 +502,7 @@ def calibrate_wu2015(
         result=result,
         robust=fit,
         compliance=compliance_report(result) if compliance is not None else (),
-        registration_delta=delta,
+        base_axis_delta=delta,
         test_offsets=held_out_marker_offsets(dataset, problem, x, mode=offsets),
         offsets_mode=offsets,
     )
