@@ -29,6 +29,7 @@ from kinecal.calib.sampling import (
     named_centres,
     random_configurations,
     select_d_optimal,
+    select_per_target,
 )
 
 
@@ -455,3 +456,39 @@ def test_to_csv_round_trip(space, paper_plan):
     assert math.isclose(float(rad[1].split(",")[1]), paper_plan.poses[0].q[0], rel_tol=1e-15)
     with pytest.raises(InvalidInput, match="angle unit"):
         paper_plan.to_csv("grad")
+
+
+def test_select_per_target_improves_on_the_start():
+    rng = np.random.default_rng(1)
+    blocks = rng.normal(size=(60, 3, 6)) * rng.uniform(0.2, 2.0, size=(60, 1, 1))
+    groups = [list(range(4 * g, 4 * g + 4)) for g in range(15)]  # 15 targets, 4 solutions
+    start = [g[0] for g in groups]
+
+    def logdet(sel):
+        A = blocks[list(sel)].reshape(-1, 6)
+        return np.linalg.slogdet(A.T @ A)[1]
+
+    def cond(sel):
+        s = np.linalg.svd(blocks[list(sel)].reshape(-1, 6), compute_uv=False)
+        return s[0] / s[-1]
+
+    d = select_per_target(blocks, groups, start, criterion="o1")
+    assert all(c in g for c, g in zip(d, groups, strict=True))  # one solution per target
+    assert logdet(d) > logdet(start)
+    c = select_per_target(blocks, groups, start, criterion="condition")
+    assert all(x in g for x, g in zip(c, groups, strict=True))
+    assert cond(c) < cond(start) and cond(c) <= cond(d)
+
+
+def test_observability_configurations_beat_manipulability(space, paper_plan):
+    manip = build_plan(space, PlanOptions(configuration="manipulability", validation=0))
+    assert paper_plan.options.configuration == "observability"
+    k_obs = paper_plan.summary.identifiability.condition_number
+    k_man = manip.summary.identifiability.condition_number
+    assert k_obs < k_man
+    # the same targets, other IK branches: every pose still reaches its target
+    t_obs = np.array([p.target for p in paper_plan.select("train")])
+    q = paper_plan.q("train")
+    assert np.max(np.linalg.norm(space.positions(q) - t_obs, axis=1)) <= 1e-6
+    with pytest.raises(InvalidInput, match="configuration"):
+        PlanOptions(configuration="elbow-up")

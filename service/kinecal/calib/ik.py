@@ -135,6 +135,26 @@ class IKResult:
     min_manipulability: float
     iterations: int
     tolerance: float
+    #: (M, R, n) every restart's final configuration and (M, R) which of them reached the
+    #: target above the threshold (other IK solutions, e.g. other elbow / wrist branches).
+    solutions: FloatArray | None = None
+    solved: NDArray[np.bool_] | None = None
+
+    def take(self, rows: slice | NDArray[np.int64]) -> IKResult:
+        """The answers of a subset of the targets."""
+        return IKResult(
+            q=_readonly(self.q[rows]),
+            positions=_readonly(self.positions[rows]),
+            errors=_readonly(self.errors[rows]),
+            reachable=_readonly(self.reachable[rows]),
+            manipulability=_readonly(self.manipulability[rows]),
+            reasons=tuple(np.asarray(self.reasons, dtype=object)[rows].tolist()),
+            min_manipulability=self.min_manipulability,
+            iterations=self.iterations,
+            tolerance=self.tolerance,
+            solutions=None if self.solutions is None else _readonly(self.solutions[rows]),
+            solved=None if self.solved is None else _readonly(self.solved[rows]),
+        )
 
 
 class BatchedChain:
@@ -382,14 +402,22 @@ def solve_positions(
     cont = np.array([bool(getattr(j, "continuous", False)) for j in model.joints], dtype=bool)
     if cont.any():
         q_best[:, cont] = (q_best[:, cont] + np.pi) % (2.0 * np.pi) - np.pi
+        Q[:, :, cont] = (Q[:, :, cont] + np.pi) % (2.0 * np.pi) - np.pi
+    # the other good restarts are kept as alternative solutions, checked by Pinocchio too
+    good0 = good.copy()
+    alt = np.argwhere(good)
+    if alt.size:
+        p_alt = np.asarray(model.positions(Q[alt[:, 0], alt[:, 1]], p_tool), dtype=float)
+        e_alt = np.linalg.norm(p_alt.reshape(-1, 3) - targets[alt[:, 0]], axis=1)
+        good[alt[:, 0], alt[:, 1]] = e_alt <= options.check_tolerance
     p_check = np.asarray(model.positions(q_best, p_tool), dtype=float).reshape(M, 3)
     e_check = np.linalg.norm(p_check - targets, axis=1)
-    reachable = good[rows, best] & (e_check <= options.check_tolerance)
+    reachable = good0[rows, best] & (e_check <= options.check_tolerance)
     reasons: list[str] = []
     for i in range(M):
         if reachable[i]:
             reasons.append("")
-        elif good[i, best[i]]:
+        elif good0[i, best[i]]:
             reasons.append("fk-check")
         elif met[i].any():
             reasons.append("singular")
@@ -405,4 +433,6 @@ def solve_positions(
         min_manipulability=w_min,
         iterations=iterations,
         tolerance=options.tolerance,
+        solutions=_readonly(Q),
+        solved=_readonly(good & reachable[:, None]),
     )

@@ -54,6 +54,7 @@ STRATEGIES: tuple[str, ...] = ("fibonacci", "random", "optimal")
 POLICIES: tuple[str, ...] = ("drop", "nearest", "fail")
 VALIDATION_STRATEGIES: tuple[str, ...] = ("random", "fibonacci")
 CRITERIA: tuple[str, ...] = ("o1", "condition")
+CONFIGURATIONS: tuple[str, ...] = ("observability", "manipulability")
 CENTRES: tuple[str, ...] = ("base", "shoulder")
 
 #: Axis candidates of the automatic hemisphere choice, in order of preference on ties
@@ -379,18 +380,7 @@ def choose_hemisphere(
     hemi = Hemisphere(
         centre=_readonly(c), axis=_readonly(a), label=f"{cname} {aname}", source=source
     )
-    sl = slice(best * total, (best + 1) * total)
-    chosen = IKResult(
-        q=_readonly(answer.q[sl]),
-        positions=_readonly(answer.positions[sl]),
-        errors=_readonly(answer.errors[sl]),
-        reachable=_readonly(answer.reachable[sl]),
-        manipulability=_readonly(answer.manipulability[sl]),
-        reasons=answer.reasons[sl],
-        min_manipulability=answer.min_manipulability,
-        iterations=answer.iterations,
-        tolerance=answer.tolerance,
-    )
+    chosen = answer.take(slice(best * total, (best + 1) * total))
     return hemi, survey, chosen, blocks[best]
 
 
@@ -418,6 +408,11 @@ class PlanOptions:
       ``criterion``: ``"o1"`` (D-optimal greedy + exchange; maximises det(JᵀJ), i.e. O1) or
       ``"condition"`` (default: that D-optimal set, then exchanges that lower the condition
       number; D-optimality alone does not always beat random poses on the condition number).
+    - ``configuration``: which IK solution commands a Fibonacci target (the orientation is
+      free, so a target has several: elbow / wrist branches, wrist angles):
+      ``"manipulability"`` the one farthest from a singularity; ``"observability"`` (default)
+      among the solutions above the manipulability threshold, the combination that maximises
+      ``criterion`` over the whole plan (coordinate exchange, one solution per target).
     - ``error_model``: the error model of the identifiability figures (``ErrorModelOptions``
       or its kind, ``"dh"`` / ``"joint-placement"``; ``None`` = ``"dh"`` for DH robots else
       ``"joint-placement"``); ``frame``: ``"base"`` or ``"tracker"`` (registration identified);
@@ -442,6 +437,7 @@ class PlanOptions:
     shell: bool = False
     candidates: int = 1000
     criterion: str = "condition"
+    configuration: str = "observability"
     error_model: ErrorModelOptions | str | None = None
     frame: str = "base"
     markers: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0),)
@@ -455,6 +451,7 @@ class PlanOptions:
             "unreachable": POLICIES,
             "validation_strategy": VALIDATION_STRATEGIES,
             "criterion": CRITERIA,
+            "configuration": CONFIGURATIONS,
             "rounding": ROUNDINGS,
             "frame": ("base", "tracker"),
         }
@@ -634,6 +631,7 @@ class SamplingPlan:
                 "shell": o.shell,
                 "candidates": o.candidates,
                 "criterion": o.criterion,
+                "configuration": o.configuration,
                 "frame": o.frame,
                 "seed": o.seed,
                 "markers": [_pt(np.asarray(m), ls) for m in o.markers],
@@ -920,6 +918,115 @@ def select_d_optimal(
     return chosen
 
 
+def select_per_target(
+    blocks: FloatArray,
+    groups: Sequence[Sequence[int]],
+    start: Sequence[int],
+    *,
+    criterion: str = "condition",
+    max_passes: int = 6,
+) -> list[int]:
+    """One block per group (a target's alternative IK solutions) maximising det(JᵀJ) by
+    coordinate exchange from ``start``; with ``criterion="condition"`` then lowering the
+    condition number the same way. ``blocks`` (C, r, L); returns one block index per group."""
+    info = np.einsum("cil,cik->clk", blocks, blocks)
+    L = blocks.shape[2]
+    ridge = 1e-9 * max(float(np.trace(info.sum(axis=0))) / max(L, 1), 1e-300)
+    chosen = [int(c) for c in start]
+    M = ridge * np.eye(L) + info[chosen].sum(axis=0)
+    multi = [g for g in range(len(groups)) if len(groups[g]) > 1]
+    for _ in range(max_passes):
+        changed = False
+        for g in multi:
+            Mm = M - info[chosen[g]]
+            cand = np.asarray(groups[g])
+            gain = _logdet_gain(np.linalg.inv(Mm), blocks[cand])
+            c = int(cand[int(np.argmax(gain))])
+            keep = float(gain[list(cand).index(chosen[g])])
+            if c != chosen[g] and float(np.max(gain)) > keep + 1e-9:
+                chosen[g], M, changed = c, Mm + info[c], True
+        if not changed:
+            break
+    if criterion == "condition":
+        best = _cond(blocks, chosen)
+        k_start = _cond(blocks, start)
+        if k_start < best:  # descend from whichever is better conditioned
+            chosen, best = [int(c) for c in start], k_start
+        for _ in range(max_passes):
+            changed = False
+            for g in multi:
+                for c in groups[g]:
+                    if c == chosen[g]:
+                        continue
+                    trial = chosen.copy()
+                    trial[g] = int(c)
+                    k = _cond(blocks, trial)
+                    if k < best * (1 - 1e-9):
+                        chosen, best, changed = trial, k, True
+            if not changed:
+                break
+    return chosen
+
+
+def _choose_configurations(
+    model: RobotModel,
+    poses: list[PlannedPose],
+    ans: IKResult,
+    o: PlanOptions,
+    p_tool: FloatArray,
+) -> list[PlannedPose]:
+    """Swap each reachable Fibonacci pose's configuration for the alternative IK solution of
+    the same target that serves the plan's identifiability best (:func:`select_per_target`)."""
+    qs: list[FloatArray] = []
+    groups: list[list[int]] = []
+    start: list[int] = []
+    owners: list[int] = []
+    for i, p in enumerate(poses):
+        if not p.reachable:
+            continue
+        cands = [np.asarray(p.q)]
+        if p.replaced_target is None and ans.solutions is not None and ans.solved is not None:
+            for q in ans.solutions[i][ans.solved[i]]:
+                if np.max(np.abs(q - p.q)) > 1e-6 and all(
+                    np.max(np.abs(q - c)) > 1e-6 for c in cands
+                ):
+                    cands.append(np.asarray(q))
+        start.append(len(qs))
+        groups.append(list(range(len(qs), len(qs) + len(cands))))
+        qs.extend(cands)
+        owners.append(i)
+    if len(owners) == 0 or all(len(g) == 1 for g in groups):
+        return poses
+    Q = np.array(qs)
+    try:
+        blocks = pose_blocks(model, Q, o)
+    except NotIdentifiable:
+        return poses
+    chosen = select_per_target(blocks, groups, start, criterion=o.criterion)
+    pick = Q[chosen]
+    pred = np.asarray(model.positions(pick, p_tool), dtype=float).reshape(-1, 3)
+    _, J = BatchedChain(model).evaluate(pick, p_tool)
+    w = manipulability(J)
+    out = list(poses)
+    for k, i in enumerate(owners):
+        p = poses[i]
+        if chosen[k] == start[k]:
+            continue
+        out[i] = _pose(
+            p.pose_id,
+            p.set,
+            pick[k],
+            p.target,
+            pred[k],
+            p.layer,
+            True,
+            w[k],
+            p.reason,
+            p.replaced_target,
+        )
+    return out
+
+
 # ------------------------------------------------------------------------------------- plan
 def _pose(
     pid: str,
@@ -980,6 +1087,10 @@ def _nearest_replacements(
     status = np.zeros(pool.shape[0], dtype=np.int8)  # 0 untried, 1 reachable, -1 not
     sol: dict[int, tuple[FloatArray, FloatArray, float]] = {}
     ring = 48
+    from dataclasses import replace
+
+    # the pool is dense: a few restarts per pool point suffice (a neighbour will do)
+    ik = replace(ik, restarts=min(3, ik.restarts), first_stage=min(3, ik.restarts))
     for lo in range(0, pool.shape[0], ring):
         # one IK batch per ring: the next `ring` nearest pool points of every missing target
         cand = np.unique(order[:, lo : lo + ring])
@@ -1089,6 +1200,8 @@ def _fibonacci_train(
         )
     elif bad:
         notes.append(f"{len(bad)} unreachable target(s) dropped (reported, not commanded)")
+    if o.configuration == "observability":
+        poses = _choose_configurations(model, poses, ans, o, p_tool)
     layers = [
         LayerCount(
             layer=k,
@@ -1220,6 +1333,10 @@ def build_plan(model: RobotModel, options: PlanOptions | None = None) -> Samplin
             model, samples=o.ik.reference_samples, seed=o.seed, p_tool=p_tool
         )
     ik = _replace_ik(o.ik, w_min)
+    if o.strategy == "fibonacci" and o.configuration == "observability":
+        from dataclasses import replace
+
+        ik = replace(ik, first_stage=ik.restarts)  # every restart: alternative solutions
     streams = np.random.SeedSequence(o.seed).spawn(3)
     rng_train, rng_val, rng_pool = (np.random.default_rng(s) for s in streams)
     notes: list[str] = []

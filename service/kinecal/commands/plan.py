@@ -22,6 +22,7 @@ from ..calib.ik import IKOptions
 from ..calib.sampling import (
     AXIS_CANDIDATES,
     CENTRES,
+    CONFIGURATIONS,
     CRITERIA,
     POLICIES,
     ROUNDINGS,
@@ -101,6 +102,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="optimal: o1 (D-optimal) or condition (D-optimal, then lower κ)",
     )
     p.add_argument(
+        "--configuration",
+        choices=CONFIGURATIONS,
+        default="observability",
+        help="fibonacci: which IK solution commands each target (default observability)",
+    )
+    p.add_argument(
         "--error-model",
         choices=("dh", "joint-placement"),
         default=None,
@@ -172,6 +179,7 @@ def options_from_args(args: argparse.Namespace) -> PlanOptions:
         shell=args.shell,
         candidates=args.candidates,
         criterion=args.criterion,
+        configuration=args.configuration,
         error_model=args.error_model,
         frame=args.frame,
         markers=markers,
