@@ -309,3 +309,19 @@ def test_cli_import_writes_the_generic_csv(tmp_path, capsys):
     ])  # fmt: skip
     assert rc == 2
     assert "needs --joint-log" in capsys.readouterr().err
+
+
+def test_tracker_marker_names_are_made_safe():
+    text = "C P001 SMR@1 1 2 3\nC P001 SMR#2 4 5 6\n"
+    pts = read_spatial_analyzer(text, length_unit="mm")
+    log = read_joint_log(
+        "pose_id,joint_1,joint_2,joint_3,joint_4,joint_5,joint_6\nP001,0,0,0,0,0,0\n",
+        joint_names=JOINTS,
+        angle_unit="deg",
+    )
+    ms = join_measurements(log, pts)
+    assert ms.markers == ("SMR_1", "SMR_2")
+    assert any("renamed" in w and "'SMR@1' → 'SMR_1'" in w for w in ms.warnings)
+    clash = read_spatial_analyzer("C P001 A@1 1 2 3\nC P001 A#1 4 5 6\n", length_unit="mm")
+    with pytest.raises(InvalidInput, match="collide"):
+        join_measurements(log, clash)

@@ -853,6 +853,28 @@ def join_records(
         named.append((pose, entry))
     if errors:
         raise InvalidInput(f"{points.source}: {len(errors)} duplicate point(s)", errors=errors)
+    # marker names kinecal accepts (letters, digits, _ . -): tracker names like "SMR 1" renamed
+    renamed: dict[str, str] = {}
+    for _, entry in named:
+        for name in entry:
+            if name not in renamed:
+                safe = re.sub(r"[^A-Za-z0-9_.\-]+", "_", name).strip("_") or "marker"
+                renamed[name] = safe
+    counts: dict[str, int] = {}
+    for v in renamed.values():
+        counts[v] = counts.get(v, 0) + 1
+    clash = sorted(v for v, c in counts.items() if c > 1)
+    if clash:
+        raise InvalidInput(
+            f"{points.source}: marker names {sorted(renamed)} collide after renaming to "
+            f"letters, digits, '_', '.', '-': {clash}",
+            loc=[points.source, "markers"],
+        )
+    rename_notes = [f"{a!r} → {b!r}" for a, b in renamed.items() if a != b]
+    if rename_notes and names_given is None:
+        named = [(pose, {renamed[k]: v for k, v in entry.items()}) for pose, entry in named]
+    else:
+        rename_notes = []
     # marker order
     if names_given is not None:
         marker_order = names_given
@@ -940,6 +962,8 @@ def join_records(
                 sig[row, col] = found.sigma
                 any_sigma = True
     warnings = list(points.warnings)
+    if rename_notes:
+        warnings.append("marker names renamed: " + ", ".join(rename_notes))
     absent = [
         f"{pid}/{name}" for _, entry, pid in pairs for name in marker_order if name not in entry
     ]

@@ -57,7 +57,8 @@ class RobustOptions:
     its dataclass or a mapping, the loss fields are set here). ``loss``: ``"soft-l1"`` or
     ``"huber"`` for step 1; ``loss_k``: its threshold in robust scales. ``threshold_k``: flag
     points with studentised error > ``threshold_k`` × robust scale; ``threshold``: an absolute
-    threshold instead (m without σ, σ-units with σ). ``pose_fraction``: a pose is an outlier
+    threshold instead (m; with σ the errors are σ-weighted with the problem's weights, which
+    are normalised to RMS 1, so still metres). ``pose_fraction``: a pose is an outlier
     when more than this fraction of its seen markers are flagged. ``max_rounds``: re-weighting
     rounds (flags stable earlier in practice). ``exclude``: pose ids to start excluded (e.g. an
     old hand-made list); like every flag they are re-admitted when they fit.
@@ -148,7 +149,7 @@ class RobustFit:
     ``problem``: the full problem; ``x (P,)`` the final parameters. ``outlier_poses`` /
     ``outlier_points``: what was flagged, with errors. ``excluded (m, k)``: points left out of the
     final fit. ``readmitted``: ``"pose/marker"`` flagged by the robust-loss stage and re-admitted.
-    ``scale`` (per-axis, m or σ-units) and ``threshold`` (same unit) of the last round;
+    ``scale`` (per-axis, m; σ-weighted when the set has σ) and ``threshold`` (m) of the last round;
     ``errors (m, k)``: error norm of every point at ``x`` (m, NaN where unseen);
     ``rounds``; ``stable``: the flags stopped changing within ``max_rounds``.
     """
@@ -172,7 +173,7 @@ class RobustFit:
         return tuple(p.pose_id for p in self.outlier_poses)
 
     def to_json(self) -> dict[str, Any]:
-        unit = 1.0 if self.weighted else 1e3
+        unit = 1e3
         inl = self.errors[~self.excluded & np.isfinite(self.errors)]
         return {
             "method": self.result.method,
@@ -182,7 +183,8 @@ class RobustFit:
             "readmitted": list(self.readmitted),
             "scale": self.scale * unit,
             "threshold": self.threshold * unit,
-            "scale_unit": "sigma" if self.weighted else "mm",
+            "scale_unit": "mm",
+            "sigma_weighted": self.weighted,
             "rounds": self.rounds,
             "stable": self.stable,
             "inliers": {
