@@ -358,15 +358,6 @@ def build_error_model(
         params.append(ParameterSpec(name, group, unit, float(nominal), scale, link, note))
         return len(params) - 1
 
-    # registration first (front of P_0)
-    slots[0].append(Block("const", T=T0))
-    if registration:
-        idx = tuple(
-            new(f"T_tracker_base.{c}", "registration", "m" if c[0] == "t" else "rad", 0.0)
-            for c in ("tx", "ty", "tz", "rx", "ry", "rz")
-        )
-        slots[0].append(Block("exp6", index=idx))
-
     dh_rows: list[tuple[int, int, int, int, int]] = []
     if options.kind == "dh":
         table = model.dh
@@ -430,6 +421,16 @@ def build_error_model(
             slots[i].append(Block("const", T=C))
             prev_CT = C.T.copy()
         slots[model.n_dof].append(Block("const", T=prev_CT @ np.asarray(model.T_last_tool)))
+
+    # the registration sits at the front of P_0 (its parameters after the geometry)
+    front = [Block("const", T=T0)]
+    if registration:
+        idx = tuple(
+            new(f"T_tracker_base.{c}", "registration", "m" if c[0] == "t" else "rad", 0.0)
+            for c in ("tx", "ty", "tz", "rx", "ry", "rz")
+        )
+        front.append(Block("exp6", index=idx))
+    slots[0] = front + slots[0]
 
     k = len(markers)
     p0 = np.array(marker_p0, dtype=float).reshape(k, 3)

@@ -10,7 +10,9 @@ On the candidate columns (parameters not held fixed):
 * observability index O1 = ``(σ_1 ··· σ_L)^(1/L) / √m`` over the ``L = rank`` non-zero singular
   values and ``m`` poses (m per scale unit);
 * the identifiable subset: QR with column pivoting on ``Js`` (ties broken towards the earlier
-  parameter), the first ``rank`` pivots;
+  parameter, or the one of the preferred class: the registration before marker offsets before
+  robot geometry, so the geometry keeps its nominal values where the others absorb it), the
+  first ``rank`` pivots;
 * every other candidate is *unidentifiable*: held at nominal, its effect is absorbed by the
   selected ones. Solving ``Js_S c = Js_u`` says how: the value identified for a selected
   parameter s estimates ``s + Σ_u c_su · u`` (e.g. ``d2 - d3 + d4`` for three parallel axes);
@@ -23,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -98,6 +101,7 @@ def analyze(
     *,
     n_poses: int,
     rtol: float = 1e-6,
+    priority: NDArray[np.integer[Any]] | None = None,
 ) -> tuple[Identifiability, NDArray[np.bool_]]:
     """Identifiability of the ``candidates`` columns of ``J`` (R, P).
 
@@ -108,6 +112,8 @@ def analyze(
         candidates: (P,) True for parameters that may be identified (not fixed).
         n_poses: m, for O1.
         rtol: rank threshold relative to σ_1.
+        priority: (P,) tie-break classes, lower preferred when columns are (exactly)
+            interchangeable; default: the column order.
 
     Returns:
         (Identifiability, identifiable (P,) bool mask: the selected subset).
@@ -139,7 +145,11 @@ def analyze(
     rank = int(np.sum(sv > tol)) if smax > 0 else 0
     # QR with column pivoting; a tiny bias (1e-9 relative, far above rounding, far below any
     # physical difference) makes ties go to the earlier parameter, deterministically.
-    bias = 1.0 + 1e-9 * (cand.size - np.arange(cand.size)) / cand.size
+    if priority is None:
+        order = np.arange(cand.size)
+    else:
+        order = np.argsort(np.argsort(np.asarray(priority)[cand], kind="stable"), kind="stable")
+    bias = 1.0 + 1e-9 * (cand.size - order) / cand.size
     _, _, piv = scipy.linalg.qr(Js * bias[None, :], mode="economic", pivoting=True)
     sel_local = np.sort(piv[:rank])
     sel = cand[sel_local]

@@ -514,7 +514,13 @@ def build_problem(
     Jp, _ = ev.jacobian(x0)
     J0 = Jp.reshape(-1, P)[rows] * wmeas[:, None]
     candidates = ~em.fixed
-    info, ident = analyze(J0, scales, em.names, candidates, n_poses=m, rtol=opts.rank_rtol)
+    # exact ties go to the registration, then the markers, then the geometry (which then keeps
+    # its nominal values: the registration is kept out of the robot geometry)
+    rank_of = {"registration": 0, "marker": 1}
+    priority = np.array([rank_of.get(p.group, 2) for p in em.parameters])
+    info, ident = analyze(
+        J0, scales, em.names, candidates, n_poses=m, rtol=opts.rank_rtol, priority=priority
+    )
 
     # generic identifiable count: the same model on well-spread random poses, all markers seen
     n_gen = max(math.ceil(candidates.sum() / 3.0) + 10, 20)
@@ -522,7 +528,13 @@ def build_problem(
     ev_gen = ChainEvaluator.create(em.chain, q_gen, P)
     Jg, _ = ev_gen.jacobian(x0)
     info_gen, _ = analyze(
-        Jg.reshape(-1, P), scales, em.names, candidates, n_poses=n_gen, rtol=opts.rank_rtol
+        Jg.reshape(-1, P),
+        scales,
+        em.names,
+        candidates,
+        n_poses=n_gen,
+        rtol=opts.rank_rtol,
+        priority=priority,
     )
     L = info_gen.rank
     rows_per_pose = 3.0 * max(float(seen.sum()) / m, 1e-12)
