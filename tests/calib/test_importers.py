@@ -325,3 +325,35 @@ def test_tracker_marker_names_are_made_safe():
     clash = read_spatial_analyzer("C P001 A@1 1 2 3\nC P001 A#1 4 5 6\n", length_unit="mm")
     with pytest.raises(InvalidInput, match="collide"):
         join_measurements(log, clash)
+
+
+def test_cli_points_format_with_column_mapping_and_partner_errors(tmp_path, capsys):
+    (tmp_path / "leica.csv").write_text(LEICA)
+    (tmp_path / "log.txt").write_text(
+        "Pose joint_1 joint_2 joint_3 joint_4 joint_5 joint_6\n1 0 0 0 0 0 0\n2 5 5 5 5 5 5\n"
+    )
+    out = tmp_path / "m.csv"
+    args = [
+        "import", "--robot", "abb-irb120", "--format", "points",
+        "--points", str(tmp_path / "leica.csv"), "--joint-log", str(tmp_path / "log.txt"),
+        "--angle-unit", "deg", "--header-row", "1", "--decimal", ",",
+        "--pose-column", "Pose", "--marker-column", "Point ID", "--log-pose-column", "Pose",
+        "--out-length-unit", "mm", "-o", str(out),
+    ]  # fmt: skip
+    assert main(args) == 0
+    back = import_measurements(
+        "csv", out.read_text(), joint_names=JOINTS, angle_unit="deg", length_unit="mm",
+        frame="tracker",
+    )  # fmt: skip
+    assert back.markers == ("SMR_A", "SMR_B")
+    assert back.sigma is not None
+    np.testing.assert_allclose(back.points[0, 1], [1.0101, 0.2002, 0.3003], atol=1e-12)
+    capsys.readouterr()
+    (tmp_path / "log.txt").write_text(
+        "Pose joint_1 joint_2 joint_3 joint_4 joint_5 joint_6\n1 0 0 0 0 0 0\n3 5 5 5 5 5 5\n"
+    )
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "2 pose(s) without a partner" in err
+    assert "pose '3' of the joint log has no points" in err
+    assert "pose '2' of points has no joint values" in err
