@@ -146,3 +146,19 @@ def test_masked_problem_rows_and_options():
         RobustOptions(loss="cauchy")
     with pytest.raises(InvalidInput, match="no robust loss"):
         robust_fit(problem, RobustOptions(method="ls"))
+
+
+def test_all_ridge_selection_keeps_the_prior_rows():
+    from kinecal.calib.error_model import ErrorModelOptions
+
+    model, ms, bad, _ = _scenario(3, blunders=3)
+    opts = ErrorModelOptions(kind="joint-placement", selection="all-ridge")
+    problem = build_problem(model, ms, error_model=opts)
+    assert problem.n_residuals > problem.n_measurement_residuals
+    fit = robust_fit(problem)
+    assert [p.index for p in fit.outlier_poses] == bad
+    masked = fit.result.problem
+    assert isinstance(masked, MaskedProblem)
+    n_prior = problem.n_residuals - problem.n_measurement_residuals
+    assert masked.residuals(fit.x).size == 3 * 47 + n_prior
+    assert fit.result.statistics.train_after.mean < 1.15 * MEAN_NOISE_NORM
