@@ -38,20 +38,20 @@ def test_paper_truth_is_table3(sm: RobotModel) -> None:
 def test_perturb_dh_bounds(sm: RobotModel) -> None:
     assert sm.dh is not None
     t = simulate.perturb_dh(
-        sm.dh, np.random.default_rng(1), length_m=1e-3, angle_rad=math.radians(0.5)
+        sm.dh, np.random.default_rng(1), length_error=1e-3, angle_error=math.radians(0.5)
     )
     for a, b in zip(sm.dh.joints, t.joints, strict=True):
         assert abs(a.d - b.d) <= 1e-3 and abs(a.a - b.a) <= 1e-3
         assert abs(a.theta - b.theta) <= math.radians(0.5) + 1e-15
         assert abs(a.alpha - b.alpha) <= math.radians(0.5) + 1e-15
     t2 = simulate.perturb_dh(
-        sm.dh, np.random.default_rng(1), length_m=(0.5e-3, 1e-3), angle_rad=(0.1, 0.2)
+        sm.dh, np.random.default_rng(1), length_error=(0.5e-3, 1e-3), angle_error=(0.1, 0.2)
     )
     for a, b in zip(sm.dh.joints, t2.joints, strict=True):
         assert 0.5e-3 <= abs(a.d - b.d) <= 1e-3
         assert 0.1 <= abs(a.theta - b.theta) <= 0.2
     same = simulate.perturb_dh(
-        sm.dh, np.random.default_rng(1), length_m=1e-3, angle_rad=math.radians(0.5)
+        sm.dh, np.random.default_rng(1), length_error=1e-3, angle_error=math.radians(0.5)
     )
     assert same.joints == t.joints  # seeded
 
@@ -62,13 +62,21 @@ def test_perturb_model_joint_placement_magnitudes() -> None:
         ur,
         np.random.default_rng(2),
         kind="joint-placement",
-        length_m=(0.5e-3, 2e-3),
-        angle_rad=(math.radians(0.1), math.radians(0.5)),
+        length_error=(0.5e-3, 2e-3),
+        angle_error=(math.radians(0.1), math.radians(0.5)),
     )
     for j0, j1 in zip(ur.joints, true.joints, strict=True):
         delta = pin.log6(pin.SE3(np.linalg.solve(j0.T_parent_joint, j1.T_parent_joint))).vector
         assert 0.5e-3 - 1e-12 <= np.linalg.norm(delta[:3]) <= 2e-3 + 1e-12
         assert math.radians(0.1) - 1e-12 <= np.linalg.norm(delta[3:]) <= math.radians(0.5) + 1e-12
+    alias = simulate.perturb_model(
+        ur,
+        np.random.default_rng(2),
+        kind="joint-placement",
+        length_m=(0.5e-3, 2e-3),
+        angle_rad=(math.radians(0.1), math.radians(0.5)),
+    )
+    assert np.allclose(alias.fk(np.zeros(6)), true.fk(np.zeros(6)), rtol=0, atol=0)
     with pytest.raises(InvalidInput, match="no DH table"):
         simulate.perturb_model(ur, np.random.default_rng(0), kind="dh")
     dh = simulate.perturb_model(robots.load("space-manipulator"), np.random.default_rng(0))

@@ -100,15 +100,15 @@ def perturb_dh(
     table: DHTable,
     rng: np.random.Generator,
     *,
-    length_m: float | tuple[float, float] = 1e-3,
-    angle_rad: float | tuple[float, float] = math.radians(0.5),
+    length_error: float | tuple[float, float] = 1e-3,
+    angle_error: float | tuple[float, float] = math.radians(0.5),
 ) -> DHTable:
-    """A random "true" DH table: θ, α moved by up to ``angle_rad``, d, a by up to ``length_m``
+    """A random "true" DH table: θ, α moved by up to ``angle_error``, d, a by up to ``length_error``
     (random signs; a ``(lo, hi)`` pair draws magnitudes in [lo, hi]). β is left unchanged."""
     n = table.n_dof
     sgn = rng.choice([-1.0, 1.0], size=(n, 4))
-    ang = _magnitude(rng, angle_rad, 2 * n).reshape(n, 2)
-    lin = _magnitude(rng, length_m, 2 * n).reshape(n, 2)
+    ang = _magnitude(rng, angle_error, 2 * n).reshape(n, 2)
+    lin = _magnitude(rng, length_error, 2 * n).reshape(n, 2)
     rows = []
     for i, j in enumerate(table.joints):
         rows.append(
@@ -138,33 +138,41 @@ def perturb_model(
     rng: np.random.Generator,
     *,
     kind: str | None = None,
-    length_m: float | tuple[float, float] = 1e-3,
-    angle_rad: float | tuple[float, float] = math.radians(0.5),
+    length_error: float | tuple[float, float] = 1e-3,
+    angle_error: float | tuple[float, float] = math.radians(0.5),
+    length_m: float | tuple[float, float] | None = None,
+    angle_rad: float | tuple[float, float] | None = None,
 ) -> RobotModel:
     """A random "true" robot near ``model``.
 
     Args:
         kind: ``"dh"`` (perturb the DH table, see :func:`perturb_dh`; needs ``model.dh``) or
             ``"joint-placement"`` (every joint origin ``T_parent_joint · exp6(δ)``, δ = (v, ω)
-            with |v| and |ω| drawn from ``length_m`` / ``angle_rad`` in random directions).
+            with |v| and |ω| drawn from ``length_error`` / ``angle_error`` in random directions).
             Default: ``"dh"`` when the robot has a DH table.
-        length_m: bound (or ``(lo, hi)`` range) of the length errors, m.
-        angle_rad: bound (or range) of the angle errors, rad.
+        length_error: bound (or ``(lo, hi)`` range) of the length errors, m.
+        angle_error: bound (or range) of the angle errors, rad.
+        length_m, angle_rad: the same two bounds under unit-named spellings (when given, they
+            take precedence).
     """
+    if length_m is not None:
+        length_error = length_m
+    if angle_rad is not None:
+        angle_error = angle_rad
     kind = kind or ("dh" if model.dh is not None else "joint-placement")
     if kind == "dh":
         if model.dh is None:
             raise InvalidInput(
                 f"robot {model.name!r} has no DH table; use kind='joint-placement'", loc=["kind"]
             )
-        table = perturb_dh(model.dh, rng, length_m=length_m, angle_rad=angle_rad)
+        table = perturb_dh(model.dh, rng, length_error=length_error, angle_error=angle_error)
         placements, tool = table.chain()
         return model.with_chain(placements, tool, dh=table)
     if kind != "joint-placement":
         raise InvalidInput(f"kind must be 'dh' or 'joint-placement', got {kind!r}", loc=["kind"])
     n = model.n_dof
-    v = _unit(rng, n) * _magnitude(rng, length_m, n)[:, None]
-    w = _unit(rng, n) * _magnitude(rng, angle_rad, n)[:, None]
+    v = _unit(rng, n) * _magnitude(rng, length_error, n)[:, None]
+    w = _unit(rng, n) * _magnitude(rng, angle_error, n)[:, None]
     moved = [
         np.asarray(j.T_parent_joint) @ pin.exp6(np.concatenate([v[i], w[i]])).homogeneous
         for i, j in enumerate(model.joints)
