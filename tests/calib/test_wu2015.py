@@ -128,3 +128,11 @@ def test_robust_fit_on_real_data_reports_what_it_flags(wu):
     for p in fit.outlier_points:
         assert p.score > RobustOptions().threshold_k and p.error > 0.3e-3
     assert ev.after.mean <= 0.25e-3
+
+
+@needs_data
+def test_zero_configuration_as_an_extra_pose(wu):
+    ev = calibrate_wu2015(wu, zero_pose=True)
+    assert ev.result.problem.measurements.n_poses == 37
+    assert ev.result.problem.measurements.pose_ids[-1] == "zero"
+    assert ev.after.mean < 0.35e-3

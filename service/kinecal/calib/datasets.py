@@ -445,6 +445,7 @@ def calibrate_wu2015(
     compliance: Any = None,
     robust: Any = None,
     offsets: str = "zero-point",
+    zero_pose: bool = False,
 ) -> Wu2015Evaluation:
     """Calibrate on the 36 calibration poses and evaluate on the 40 test points.
 
@@ -453,6 +454,7 @@ def calibrate_wu2015(
     :class:`~kinecal.calib.compliance.ComplianceOptions` (None: off). ``robust``: a
     :class:`~kinecal.calib.robust.RobustOptions` or True for the defaults (None: plain solve).
     ``offsets``: how the test markers' offsets are obtained (:func:`held_out_marker_offsets`).
+    ``zero_pose``: add the zero configuration (``CaliPoint_Meas``) as a 37th calibration pose.
     """
     from . import robots
     from .compliance import compliance_report, with_compliance
@@ -462,7 +464,18 @@ def calibrate_wu2015(
     from .robust import RobustOptions, robust_fit
 
     mdl = robots.load("abb-irb120") if model is None else model
-    base = build_problem(mdl, dataset.calibration, error_model=error_model)
+    training = dataset.calibration
+    if zero_pose:
+        z = dataset.zero_pose(training.markers)
+        training = MeasurementSet.create(
+            training.joint_names,
+            np.vstack([training.q, z.q]),
+            np.concatenate([training.points, z.points]),
+            frame=training.frame,
+            markers=training.markers,
+            pose_ids=[*training.pose_ids, *z.pose_ids],
+        )
+    base = build_problem(mdl, training, error_model=error_model)
     problem: Any = with_compliance(base, compliance)
     fit = None
     if robust:
@@ -476,7 +489,7 @@ def calibrate_wu2015(
     kind = opts.kind if opts is not None else error_model
     geometry_fixed = build_problem(
         mdl,
-        dataset.calibration,
+        training,
         error_model=ErrorModelOptions(kind=kind, fixed=("dh", "joint")),
     )
     reg = solve(geometry_fixed, "lm")
