@@ -82,7 +82,8 @@ def test_three_blunders_are_flagged_exactly_and_the_fit_reaches_the_noise(seed):
     plain = solve(problem, "lm")
     pred_plain = problem.predict(plain.x, qv)[:, 0]
     assert np.mean(np.linalg.norm(pred_plain - clean_v, axis=1)) > 5 * SIGMA
-    js = fit.to_json()
+    js = fit.to_json(include_result=True)
+    assert js["result"]["method"] == "lm"
     assert [p["pose_id"] for p in js["outlier_poses"]] == list(fit.outlier_pose_ids)
     assert js["outlier_poses"][0]["error_mm"] == pytest.approx(fit.outlier_poses[0].error * 1e3)
 

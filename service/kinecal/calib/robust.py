@@ -172,10 +172,11 @@ class RobustFit:
     def outlier_pose_ids(self) -> tuple[str, ...]:
         return tuple(p.pose_id for p in self.outlier_poses)
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self, *, include_result: bool = False) -> dict[str, Any]:
+        """Flags with errors in mm; ``include_result`` adds the final solve's JSON."""
         unit = 1e3
         inl = self.errors[~self.excluded & np.isfinite(self.errors)]
-        return {
+        out: dict[str, Any] = {
             "method": self.result.method,
             "status": self.result.status,
             "outlier_poses": [p.to_json() for p in self.outlier_poses],
@@ -193,6 +194,9 @@ class RobustFit:
                 "max_mm": float(inl.max() * 1e3) if inl.size else None,
             },
         }
+        if include_result:
+            out["result"] = self.result.to_json()
+        return out
 
 
 class MaskedProblem:
