@@ -357,7 +357,7 @@ def cmd_basin(args: argparse.Namespace) -> None:
     assert nominal.dh is not None
     half = math.radians(65.0)
     box = {f"theta{i + 1}": half for i in range(nominal.n_dof)}
-    ok_p = ok_l = 0
+    ok_p = ok_l = ok_20 = 0
     lines = []
     for trial in range(args.trials):
         off = rng.uniform(30, 60, nominal.n_dof) * rng.choice([-1, 1], nominal.n_dof)
@@ -371,23 +371,31 @@ def cmd_basin(args: argparse.Namespace) -> None:
         rp = solve(case.problem, "pso-lm", {"box": box, "max_cycles": args.cycles}, seed=trial)
         tp = time.perf_counter() - t0
         rl = solve(case.problem, "lm")
-        ep, el = truth_error(case, rp.x), truth_error(case, rl.x)
-        sp, sl = ep <= 3 * case.sigma, el <= 3 * case.sigma
+        r20 = solve(case.problem, "lm", {"max_iterations": 20})
+        ep, el, e20 = (truth_error(case, r.x) for r in (rp, rl, r20))
+        sp, sl, s20 = (e <= 3 * case.sigma for e in (ep, el, e20))
         ok_p += sp
         ok_l += sl
+        ok_20 += s20
         lines.append(
             f"| {trial} | {', '.join(f'{o:+.0f}' for o in off)} | {ep * 1e3:.4f} "
             f"({'ok' if sp else 'FAIL'}, {tp * 1e3:.0f} ms) | {el * 1e3:.3f} "
-            f"({'ok' if sl else 'fail'}) |"
+            f"({'ok' if sl else 'fail'}) | {e20 * 1e3:.3f} ({'ok' if s20 else 'fail'}) |"
         )
     print(
         f"Basin: joint offsets ±30–60° on every joint, pso-lm box ±65° on theta "
         f"(others default), max_cycles = {args.cycles}; success = validation mean vs truth "
         f"≤ 3σ = 0.03 mm.\n"
     )
-    print(f"**pso-lm {ok_p}/{args.trials}, lm from nominal {ok_l}/{args.trials}**\n")
-    print("| trial | offsets deg | pso-lm val. vs truth mm | lm val. vs truth mm |")
-    print("|---|---|---|---|")
+    print(
+        f"**pso-lm {ok_p}/{args.trials}; lm from nominal (max_iterations 100) "
+        f"{ok_l}/{args.trials}; lm from nominal with the paper's K_LM = 20 "
+        f"{ok_20}/{args.trials}**\n"
+    )
+    print(
+        "| trial | offsets deg | pso-lm val. vs truth mm | lm val. vs truth mm | lm (20 it.) mm |"
+    )
+    print("|---|---|---|---|---|")
     print("\n".join(lines))
 
 

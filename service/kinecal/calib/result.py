@@ -240,6 +240,20 @@ def _errors(problem: Problem, x: FloatArray, ms: MeasurementsLike) -> FloatArray
     return point_errors(pred, np.asarray(ms.points))
 
 
+def _spd_inverse(N: FloatArray) -> FloatArray:
+    """Inverse of a symmetric positive semi-definite matrix: Cholesky when it is definite (the
+    free set is the identifiable one), else the pseudo-inverse. (LAPACK's multithreaded
+    eigen/SVD routines are ~100x slower than Cholesky on small matrices on a loaded machine.)"""
+    try:
+        L = np.linalg.cholesky(N)
+        if np.min(np.abs(np.diag(L))) > 1e-7 * np.max(np.abs(np.diag(L))):
+            Li = np.linalg.inv(L)
+            return np.asarray(Li.T @ Li, dtype=float)
+    except np.linalg.LinAlgError:
+        pass
+    return np.asarray(np.linalg.pinv(N, rcond=1e-12, hermitian=True), dtype=float)
+
+
 def covariance(
     problem: Problem, x: FloatArray, robust_weights: FloatArray | None = None
 ) -> tuple[FloatArray, float | None, str]:
@@ -254,7 +268,7 @@ def covariance(
     d = np.linalg.norm(J, axis=0)
     d = np.where(d > 0, d, 1.0)
     Js = J / d
-    cov_s = np.linalg.pinv(Js.T @ Js, rcond=1e-12, hermitian=True)
+    cov_s = _spd_inverse(Js.T @ Js)
     cov = cov_s / np.outer(d, d)
     sig = problem.measurements.sigma
     if sig is not None:

@@ -14,6 +14,20 @@ from .base import FreeView, Monitor, Problem, SolverOutput
 from .options import LSOptions
 
 
+def _gauss_newton_step(Js: np.ndarray, wr: np.ndarray, rcond: float) -> np.ndarray:
+    """``−Js⁺ e`` by the normal equations (Cholesky) when well conditioned, else SVD."""
+    N = Js.T @ Js
+    try:
+        L = np.linalg.cholesky(N)
+        dg = np.abs(np.diag(L))
+        if np.min(dg) > np.sqrt(rcond) * np.max(dg):
+            y = np.linalg.solve(L, -(Js.T @ wr))
+            return np.asarray(np.linalg.solve(L.T, y))
+    except np.linalg.LinAlgError:
+        pass
+    return np.asarray(np.linalg.lstsq(Js, -wr, rcond=rcond)[0])
+
+
 def solve_ls(
     problem: Problem, opts: LSOptions, monitor: Monitor, rng: np.random.Generator
 ) -> SolverOutput:
@@ -30,7 +44,7 @@ def solve_ls(
         J = view.wjac(z)
         d = np.linalg.norm(J, axis=0)
         d = np.where(d > 0, d, 1.0)
-        s = np.linalg.lstsq(J / d, -wr, rcond=opts.rcond)[0]
+        s = _gauss_newton_step(J / d, wr, opts.rcond)
         z = z + s / d
         wr = view.wres(z)
         f_new = view.objective(wr)

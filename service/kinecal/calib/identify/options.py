@@ -117,8 +117,9 @@ class LMOptions(RobustMixin):
 
     Step ``Δx = −(JᵀJ + μ I)⁻¹ Jᵀ e`` on column-scaled normal equations: ``scaling`` =
     ``"parameter"`` (default: parameters in their typical size, 1 mm / 1 mrad, residuals in mm,
-    the paper's units) or ``"jacobi"`` (unit diagonal); see :mod:`kinecal.calib.identify.lm`. ``mu0 = 1`` (paper), ``μ · mu_decrease`` (½) after a step that
-    lowers f, ``μ · mu_increase`` (2) and retry after one that does not; every trial counts as an
+    the paper's units) or ``"jacobi"`` (unit diagonal); see :mod:`kinecal.calib.identify.lm`.
+    ``mu0 = 1`` (paper), ``μ · mu_decrease`` (½) after a step that lowers f,
+    ``μ · mu_increase`` (2) and retry after one that does not; every trial counts as an
     iteration. Stops: RMS error ≤ ``delta`` (m; default 0 = converge to the noise), relative cost
     reduction < ``ftol``, scaled step < ``xtol``, scaled gradient < ``gtol``, μ > ``mu_max``
     (no further decrease possible: stalled at the minimum), or ``max_iterations``.
