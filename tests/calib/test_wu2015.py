@@ -136,3 +136,38 @@ def test_zero_configuration_as_an_extra_pose(wu):
     assert ev.result.problem.measurements.n_poses == 37
     assert ev.result.problem.measurements.pose_ids[-1] == "zero"
     assert ev.after.mean < 0.35e-3
+
+
+@needs_data
+def test_lost_beams_in_the_real_data(wu):
+    """Rows of zeros (beam lost) for a few markers: imported as missing, the fit still works."""
+    from dataclasses import replace
+
+    from kinecal.calib.measurements import MeasurementSet
+
+    cal = wu.calibration
+    pts = np.array(cal.points)
+    rng = np.random.default_rng(0)
+    lost = rng.choice(36 * 3, size=12, replace=False)
+    pts.reshape(-1, 3)[lost] = 0.0
+    lines = ["pose_id," + ",".join(cal.joint_names)]
+    lines += [f"{pid}," + ",".join(f"{v:.9f}" for v in np.degrees(q)) for pid, q in
+              zip(cal.pose_ids, cal.q, strict=True)]  # fmt: skip
+    sa = [
+        f"Job {pid} {m} {p[0] * 1e3:.6f} {p[1] * 1e3:.6f} {p[2] * 1e3:.6f}"
+        for pid, row in zip(cal.pose_ids, pts, strict=True)
+        for m, p in zip(cal.markers, row, strict=True)
+    ]
+    ms = import_measurements(
+        "spatial-analyzer",
+        "// SA export\n" + "\n".join(sa),
+        joint_log="\n".join(lines),
+        joint_names=cal.joint_names,
+        angle_unit="deg",
+        length_unit="mm",
+    )
+    assert isinstance(ms, MeasurementSet)
+    assert ms.n_points == 108 - 12
+    assert any("lost beam" in w for w in ms.warnings)
+    ev = calibrate_wu2015(replace(wu, calibration=ms))
+    assert ev.after.mean < 0.35e-3
