@@ -144,7 +144,6 @@ def test_calibrate_missing_file(tmp_path, capsys):
 
 
 def test_simulate_then_calibrate_round_trip(tmp_path, capsys):
-    pytest.importorskip("kinecal.calib.simulate")
     train, val, truth = tmp_path / "m.csv", tmp_path / "v.csv", tmp_path / "truth.json"
     rc = main(
         [

@@ -16,6 +16,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from ..calib import simulate as sim
 from ..calib.error_model import ErrorKind, ErrorModelOptions
 from ..calib.errors import InvalidInput
 from ..calib.identify import DEFAULT_METHOD, method_names, solve
@@ -229,8 +230,6 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ..calib import simulate as sim
-
     model = resolve_robot(args.robot)
     if args.poses < 1 or args.validation_poses < 0:
         raise InvalidInput("--poses must be >= 1 and --validation-poses >= 0", loc=["poses"])
