@@ -131,6 +131,8 @@ def test_missing_partner_rows_are_each_reported():
 def test_sa_requires_unit_and_six_fields():
     with pytest.raises(UnitError):
         read_spatial_analyzer(SA_EXPORT, length_unit=None)
+    with pytest.raises(InvalidInput, match="both 'group'"):
+        read_spatial_analyzer(SA_EXPORT, length_unit="mm", marker_field="group")
     with pytest.raises(InvalidInput, match="6 fields"):
         read_spatial_analyzer("Cell P1 SMR1 1 2\n", length_unit="mm")
 

@@ -451,6 +451,10 @@ def read_spatial_analyzer(
             "pose_field / marker_field must be one of 'collection', 'group', 'target'",
             loc=[source, "pose_field"],
         )
+    if marker_field == pose_field:
+        raise InvalidInput(
+            f"pose_field and marker_field are both {pose_field!r}", loc=[source, "marker_field"]
+        )
     fmt = TableFormat(delimiter=delimiter, header_row=None, comment_prefixes=("//", "#"))
     table = read_table(payload, fmt=fmt, source=source)
     for r, row in enumerate(table.rows):
