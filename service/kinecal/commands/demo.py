@@ -472,7 +472,11 @@ def write_outputs(
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
 
-    def put(name: str, data: bytes | str) -> None:
+    svg: dict[str, bytes] = {}
+
+    def put(name: str, data: bytes | str, figure_id: str | None = None) -> None:
+        if figure_id is not None and fmt == "svg" and isinstance(data, bytes):
+            svg[figure_id] = data
         path = out / name
         if isinstance(data, str):
             path.write_text(data, encoding="utf-8")
@@ -487,8 +491,11 @@ def write_outputs(
     layers = np.array([(p.layer or 1) - 1 for p in train_poses], dtype=int)
     vpts = np.array([p.predicted for p in val_poses]).reshape(-1, 3)
     f: Any = fmt
-    put(f"fig4-sample-points.{fmt}", figures.sample_points_figure(pts, layers, validation=vpts,
-                                                                  fmt=f))  # fmt: skip
+    put(
+        f"fig4-sample-points.{fmt}",
+        figures.sample_points_figure(pts, layers, validation=vpts, fmt=f),
+        "fig-plan",
+    )
     main = _main_method(study)
     if main is not None:
         res = study.results[main]
@@ -504,11 +511,12 @@ def write_outputs(
                 figures.axis_errors_figure(
                     before, after, title=f"{main}: position error per {key} point", fmt=f
                 ),
+                f"fig-errors-{key}",
             )
     rows = comparison_rows(study)
-    put(f"fig3-comparison.{fmt}", figures.comparison_figure(rows, fmt=f))
+    put(f"fig3-comparison.{fmt}", figures.comparison_figure(rows, fmt=f), "fig-comparison")
     hist = {m: r.history for m, r in study.results.items() if r.history}
-    put(f"convergence.{fmt}", figures.convergence_figure(hist, fmt=f))
+    put(f"convergence.{fmt}", figures.convergence_figure(hist, fmt=f), "fig-convergence")
     put("study.json", json.dumps(_clean(study.to_json()), indent=2, allow_nan=False))
     put("train.csv", study.train.to_csv(length_unit="mm", angle_unit="deg"))
     put("validation.csv", study.validation.to_csv(length_unit="mm", angle_unit="deg"))
@@ -518,6 +526,7 @@ def write_outputs(
             comparison=rows,
             histories=hist,
             notes=tuple(explanation(study)),
+            svg_figures=svg,
         )
         put("report.html", render_report(study.results[main], plan=plan, context=ctx))
     return written

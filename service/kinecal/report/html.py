@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -61,7 +62,9 @@ class ReportContext:
     markers); ``plan_points`` (N,3) m and ``plan_layers`` (N,) the sampled targets of the plan;
     ``comparison`` rows as :func:`figures.comparison_figure` takes them; ``histories`` method ->
     ``[(phase, iteration, cost)]``; ``export_check_m`` the export consistency deviation (m) or
-    ``export_error`` the reason it could not be computed.
+    ``export_error`` the reason it could not be computed; ``svg_figures`` SVGs already drawn
+    (by figure id: ``fig-plan``, ``fig-errors-train``, ``fig-errors-validation``,
+    ``fig-comparison``, ``fig-convergence``), used instead of drawing them again.
     """
 
     title: str | None = None
@@ -78,6 +81,7 @@ class ReportContext:
     export_tolerance_m: float | None = None
     export_error: str | None = None
     notes: Sequence[str] = ()
+    svg_figures: Mapping[str, bytes] = field(default_factory=dict)
 
 
 def render_report(
@@ -711,13 +715,13 @@ class _Page:
         return "".join(out)
 
     def _figures(self) -> str:
-        figs: list[tuple[str, str, bytes]] = []
+        figs: list[tuple[str, str, Callable[[], bytes]]] = []
         if self.c.plan_points is not None:
             figs.append(
                 (
                     "fig-plan",
                     "Planned sample points by layer (base frame); crosses: validation poses.",
-                    figures.sample_points_figure(
+                    lambda: figures.sample_points_figure(
                         self.c.plan_points, self.c.plan_layers, validation=self.c.validation_points
                     ),
                 )
@@ -731,8 +735,11 @@ class _Page:
                     f"fig-errors-{key}",
                     f"Per-axis position error (model − measured) of every {label} point, before "
                     "and after calibration.",
-                    figures.axis_errors_figure(
-                        pair[0], pair[1], title=f"Position error per {label} point"
+                    partial(
+                        figures.axis_errors_figure,
+                        pair[0],
+                        pair[1],
+                        title=f"Position error per {label} point",
                     ),
                 )
             )
@@ -741,7 +748,7 @@ class _Page:
                 (
                     "fig-comparison",
                     "Validation error (mean ± std, max) and wall time per method.",
-                    figures.comparison_figure(list(self.c.comparison)),
+                    lambda: figures.comparison_figure(list(self.c.comparison)),
                 )
             )
         if self.c.histories:
@@ -749,15 +756,16 @@ class _Page:
                 (
                     "fig-convergence",
                     "Cost per iteration (eq 9); shaded bands mark the PSO and LM phases.",
-                    figures.convergence_figure(
-                        self.c.histories, cost_unit=str(self.d.get("cost_unit", "m^2"))
+                    lambda: figures.convergence_figure(
+                        self.c.histories or {}, cost_unit=str(self.d.get("cost_unit", "m^2"))
                     ),
                 )
             )
         if not figs:
             return ""
         out = ["<h2 id='figures'>Figures</h2>"]
-        for fid, caption, svg in figs:
+        for fid, caption, make in figs:
+            svg = self.c.svg_figures.get(fid) or make()
             out.append(
                 f"<figure id='{fid}' class='fig'>{figures.svg_for_html(svg)}"
                 f"<figcaption>{_e(caption)}</figcaption></figure>"
