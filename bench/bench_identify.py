@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import sys
 import time
@@ -158,14 +159,29 @@ def truth_error(case: Case, x: np.ndarray) -> float:
     return float(np.linalg.norm(pred - case.val_true, axis=-1).mean())
 
 
+CPU: dict[str, float] = {}
+
+
 def median_time(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
+    """Median wall time (s) over ``repeats`` runs after one warm-up; the median process CPU
+    time of the same runs is left in ``CPU["last"]`` (robust to other load on the machine)."""
     out = fn()  # warm-up
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
+        c = time.process_time()
         t = time.perf_counter()
         out = fn()
         ts.append(time.perf_counter() - t)
+        cs.append(time.process_time() - c)
+    CPU["last"] = statistics.median(cs)
     return statistics.median(ts), out
+
+
+def load_note() -> str:
+    la = os.getloadavg()
+    return (
+        f"(machine load average {la[0]:.1f} / {la[1]:.1f} / {la[2]:.1f} on {os.cpu_count()} cores)"
+    )
 
 
 # ------------------------------------------------------------------------------- naive
@@ -293,20 +309,23 @@ def cmd_speed(args: argparse.Namespace) -> None:
         f"Scenario S times (median of {args.repeats} runs, after one warm-up; "
         f"{int(p.free.sum())} free parameters, 45 poses):\n"
     )
+    print(load_note() + "\n")
     print(
-        "| method | kinecal median ms | val. mean vs truth mm | naive median ms | naive val. "
-        "mean vs truth mm | ratio naive / kinecal |"
+        "| method | kinecal median wall ms | kinecal median CPU ms | val. mean vs truth mm | "
+        "naive median wall ms | naive val. mean vs truth mm | ratio naive / kinecal (wall) |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     naive = Naive(case)
     impl = {"lm": naive.lm, "pso": naive.pso, "pso-lm": naive.pso_lm}
     for m in ["lm", "pso", "pso-lm"]:
         t, r = median_time(lambda m=m: solve(p, m), args.repeats)
+        cpu = CPU["last"]
         nrep = 3 if m == "lm" else 1
         tn, dx = median_time(impl[m], nrep) if not args.skip_naive else (float("nan"), None)
         en = naive_truth_error(case, naive, dx) * 1e3 if dx is not None else float("nan")
         print(
-            f"| {m} | {t * 1e3:.1f} | {truth_error(case, r.x) * 1e3:.4f} | {tn * 1e3:.0f} | "
+            f"| {m} | {t * 1e3:.1f} | {cpu * 1e3:.1f} | {truth_error(case, r.x) * 1e3:.4f} | "
+            f"{tn * 1e3:.0f} | "
             f"{en:.4f} | {tn / t:.0f} |"
         )
     # where the time goes
@@ -322,7 +341,10 @@ def cmd_speed(args: argparse.Namespace) -> None:
 
 
 def cmd_scaling(args: argparse.Namespace) -> None:
-    print("Time (median of 3, ms) against poses and DOF (σ = 0.01/0.02 mm, default options):\n")
+    print(
+        "Time against poses and DOF: median wall ms of 3 runs (median CPU ms in parentheses), "
+        "default options, σ = 0.01 mm (S) / 0.02 mm (U-like) " + load_note() + ":\n"
+    )
     print(
         "| robot (DOF, error model) | poses | free params | lm ms | pso ms | pso-lm ms | lm "
         "val. mean vs truth mm |"
@@ -340,13 +362,13 @@ def cmd_scaling(args: argparse.Namespace) -> None:
             res = None
             for m in ["lm", "pso", "pso-lm"]:
                 t, r = median_time(lambda m=m, p=p: solve(p, m), 3)
-                row.append(t * 1e3)
+                row.append(f"{t * 1e3:.1f} ({CPU['last'] * 1e3:.1f})")
                 if m == "lm":
                     res = r
             assert res is not None
             print(
-                f"| {label} | {n} | {int(p.free.sum())} | {row[0]:.1f} | {row[1]:.1f} | "
-                f"{row[2]:.1f} | {truth_error(case, res.x) * 1e3:.4f} |"
+                f"| {label} | {n} | {int(p.free.sum())} | {row[0]} | {row[1]} | {row[2]} | "
+                f"{truth_error(case, res.x) * 1e3:.4f} |"
             )
             sys.stdout.flush()
 
@@ -401,18 +423,20 @@ def cmd_basin(args: argparse.Namespace) -> None:
 
 def cmd_u(args: argparse.Namespace) -> None:
     print(f"Scenario U (ur10, default method pso-lm untuned), {args.seeds} seeds:\n")
+    print(load_note() + "\n")
     print(
-        "| seed | status | val. mean vs meas. mm | val. mean vs truth mm | before mm | median ms |"
+        "| seed | status | val. mean vs meas. mm | val. mean vs truth mm | mean noise norm mm | "
+        "before mm | median wall ms | median CPU ms |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for seed in range(args.seeds):
         case = case_u(seed)
         t, r = median_time(lambda case=case: solve(case.problem), args.repeats)
         st = r.statistics
         print(
             f"| {seed} | {r.status} | {st.validation_after.mean * 1e3:.4f} | "
-            f"{truth_error(case, r.x) * 1e3:.4f} | {st.validation_before.mean * 1e3:.2f} | "
-            f"{t * 1e3:.1f} |"
+            f"{truth_error(case, r.x) * 1e3:.4f} | {case.noise_mean * 1e3:.4f} | "
+            f"{st.validation_before.mean * 1e3:.2f} | {t * 1e3:.1f} | {CPU['last'] * 1e3:.1f} |"
         )
 
 

@@ -255,15 +255,20 @@ def _spd_inverse(N: FloatArray) -> FloatArray:
 
 
 def covariance(
-    problem: Problem, x: FloatArray, robust_weights: FloatArray | None = None
+    problem: Problem,
+    x: FloatArray,
+    robust_weights: FloatArray | None = None,
+    residuals: FloatArray | None = None,
 ) -> tuple[FloatArray, float | None, str]:
-    """``(cov (p, p), sigma, source)`` of the free parameters at ``x`` (module docstring)."""
+    """``(cov (p, p), sigma, source)`` of the free parameters at ``x`` (module docstring);
+    ``residuals``: ``problem.residuals(x)`` when already computed."""
     free = np.flatnonzero(np.asarray(problem.free, dtype=bool))
     w = np.asarray(problem.weights, dtype=float)
     if robust_weights is not None:
         w = w * np.sqrt(robust_weights)
     J = np.asarray(problem.jacobian(x), dtype=float)[:, free] * w[:, None]
-    r = np.asarray(problem.residuals(x), dtype=float) * w
+    r0 = problem.residuals(x) if residuals is None else residuals
+    r = np.asarray(r0, dtype=float) * w
     R, p = J.shape
     d = np.linalg.norm(J, axis=0)
     d = np.where(d > 0, d, 1.0)
@@ -299,7 +304,9 @@ def build_result(
     x.flags.writeable = False
     x0 = np.asarray(problem.x0, dtype=float)
     free = np.asarray(problem.free, dtype=bool)
-    cov, sigma, source = covariance(problem, x, out.robust_weights)
+    r_x = np.asarray(problem.residuals(x), dtype=float)
+    r_x0 = np.asarray(problem.residuals(x0), dtype=float)
+    cov, sigma, source = covariance(problem, x, out.robust_weights, r_x)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     unident = set(problem.identifiability.unidentifiable)
     free_idx = {int(i): j for j, i in enumerate(np.flatnonzero(free))}
@@ -329,7 +336,7 @@ def build_result(
         validation_after=error_statistics(_errors(problem, x, val)) if val is not None else None,
     )
     outlier_k = float(getattr(options, "outlier_k", 5.0))
-    flags = outlier_flags(problem, x, outlier_k)
+    flags = outlier_flags(problem, x, outlier_k, residuals=r_x)
     flags.flags.writeable = False
     pts = np.asarray(ms.points)
     norms = error_norms(res)
@@ -340,9 +347,9 @@ def build_result(
     n_poses = max(1, pts.shape[0])
     w = np.asarray(problem.weights, dtype=float)
 
-    def cost(xx: FloatArray) -> float:
-        r = w * np.asarray(problem.residuals(xx), dtype=float)
-        return float(r @ r) / n_poses
+    def cost(r: FloatArray) -> float:
+        wr = w * r
+        return float(wr @ wr) / n_poses
 
     cov.flags.writeable = False
     return CalibrationResult(
@@ -362,8 +369,8 @@ def build_result(
         identifiability=problem.identifiability,
         history=out.history,
         iterations=out.iterations,
-        cost_before=cost(x0),
-        cost_after=cost(x),
+        cost_before=cost(r_x0),
+        cost_after=cost(r_x),
         cost_unit="m^2 (weighted, weights RMS 1)" if weighted else "m^2",
         options=options_to_dict(options),
         timing_s=time.perf_counter() - t_start,

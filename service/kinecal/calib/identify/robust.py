@@ -61,11 +61,19 @@ def loss_weights(u: FloatArray, loss: str, c: float) -> FloatArray:
     raise ValueError(loss)
 
 
-def outlier_flags(problem: Problem, x: FloatArray, outlier_k: float = 5.0) -> BoolArray:
-    """Outlier flag per (pose, marker) of the training set, ``(m, k)``; unseen points False."""
+def outlier_flags(
+    problem: Problem,
+    x: FloatArray,
+    outlier_k: float = 5.0,
+    *,
+    residuals: FloatArray | None = None,
+) -> BoolArray:
+    """Outlier flag per (pose, marker) of the training set, ``(m, k)``; unseen points False.
+    ``residuals``: ``problem.residuals(x)`` when already computed."""
     pts = np.asarray(problem.measurements.points)
     flags = np.zeros(pts.shape[:2], dtype=bool)
-    r = np.asarray(problem.residuals(x), dtype=float) * np.asarray(problem.weights, dtype=float)
+    r0 = problem.residuals(x) if residuals is None else residuals
+    r = np.asarray(r0, dtype=float) * np.asarray(problem.weights, dtype=float)
     inv, pose, marker = point_index(problem)
     u = point_norms(r, inv, pose.size)
     flags[pose, marker] = u > outlier_k * robust_scale(u)
