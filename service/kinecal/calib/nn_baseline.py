@@ -14,7 +14,7 @@ The network is scikit-learn's ``MLPRegressor`` (the optional extra ``kinecal[nn]
 
 Features: ``sin q`` and ``cos q`` of revolute joints (continuous across ±π), prismatic joint
 values as they are, standardised; targets in millimetres, standardised. A KAN baseline is not
-provided: every maintained KAN package needs PyTorch, JAX or TensorFlow, too heavy for an
+provided: the KAN packages on PyPI build on PyTorch, JAX, MLX or TensorFlow, too heavy for an
 optional baseline (docs/report.md).
 """
 

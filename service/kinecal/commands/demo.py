@@ -210,7 +210,8 @@ def format_text(study: StudyResult, wall_s: float | None = None) -> str:
     truth = "Table 3 (the paper's identified robot)" if o.truth == "paper" else (
         f"random errors ±{o.length_error * 1e3:g} mm / ±{math.degrees(o.angle_error):g}°"
     )  # fmt: skip
-    add(f"kinecal demo — {o.robot}, nominal Table 1, truth: {truth}")
+    nominal = "nominal Table 1" if o.robot == "space-manipulator" else "nominal model"
+    add(f"kinecal demo — {o.robot}, {nominal}, truth: {truth}")
     layout = (
         f" ({'/'.join(map(str, s.allocation))} per layer, {o.layers} layers, α = {o.attenuation:g})"
         if o.strategy == "fibonacci" and s.allocation
@@ -380,13 +381,17 @@ def explanation(study: StudyResult) -> list[str]:
     if hayati:
         text += (
             f" On the parallel axes, d of the common normal is ill-conditioned and Hayati's β "
-            f"replaces it ({len(hayati)} row{'s' if len(hayati) > 1 else ''}): together the "
-            "parallel axes 2–3–4 fix only d2 − d3 + d4."
+            f"replaces it ({len(hayati)} row{'s' if len(hayati) > 1 else ''})"
+            + (
+                ": together the parallel axes 2–3–4 fix only d2 − d3 + d4."
+                if o.robot == "space-manipulator"
+                else "."
+            )
         )
     text += (
         " The errors of the parameters held at nominal are absorbed by the identified ones, so "
         "an identified value is compared with the noise-free reference solution (the same "
-        f"{n_free} free parameters fitted to exact data), not with its Table 3 entry. The paper "
+        f"{n_free} free parameters fitted to exact data), not with its true value. The paper "
         "identifies all 24 DH parameters; the data cannot determine them all, so its parameter "
         "values are one of infinitely many solutions that fit equally well."
     )
