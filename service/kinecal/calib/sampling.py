@@ -857,6 +857,13 @@ def _cond(blocks: FloatArray, idx: Sequence[int]) -> float:
     return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
 
 
+def _cond_batch(M: FloatArray) -> FloatArray:
+    """Condition numbers of J for a stack of information matrices JᵀJ (K, L, L)."""
+    ev = np.linalg.eigvalsh(M)
+    lo = ev[:, 0]
+    return np.where(lo > 0, np.sqrt(ev[:, -1] / np.where(lo > 0, lo, 1.0)), np.inf)
+
+
 def select_d_optimal(
     blocks: FloatArray, count: int, *, criterion: str = "o1", max_passes: int = 6
 ) -> list[int]:
@@ -896,23 +903,21 @@ def select_d_optimal(
             break
     if criterion == "condition":
         best = _cond(blocks, chosen)
-        pool = np.flatnonzero(free)
         for _ in range(max_passes):
             improved = False
             for pos in range(count):
-                # try the candidates that best keep det (top 25 by gain) for this position
+                # among the candidates that best keep det (top 64 by gain) for this position,
+                # the one giving the lowest condition number (all evaluated at once)
                 Mm = M - info[chosen[pos]]
+                pool = np.flatnonzero(free)
                 gain = _logdet_gain(np.linalg.inv(Mm), blocks[pool])
-                for c in pool[np.argsort(-gain)[:25]]:
-                    trial = chosen.copy()
-                    trial[pos] = int(c)
-                    k = _cond(blocks, trial)
-                    if k < best * (1 - 1e-9):
-                        free[chosen[pos]], free[c] = True, False
-                        M = Mm + info[c]
-                        chosen, best, improved = trial, k, True
-                        pool = np.flatnonzero(free)
-                        break
+                cands = pool[np.argsort(-gain, kind="stable")[:64]]
+                kappa = _cond_batch(Mm[None] + info[cands])
+                k = int(np.argmin(kappa))
+                if kappa[k] < best * (1 - 1e-9):
+                    c = int(cands[k])
+                    free[chosen[pos]], free[c] = True, False
+                    chosen[pos], M, best, improved = c, Mm + info[c], float(kappa[k]), True
             if not improved:
                 break
     return chosen
@@ -952,17 +957,21 @@ def select_per_target(
         k_start = _cond(blocks, start)
         if k_start < best:  # descend from whichever is better conditioned
             chosen, best = [int(c) for c in start], k_start
+            M = ridge * np.eye(L) + info[chosen].sum(axis=0)
         for _ in range(max_passes):
             changed = False
             for g in multi:
-                for c in groups[g]:
-                    if c == chosen[g]:
-                        continue
-                    trial = chosen.copy()
-                    trial[g] = int(c)
-                    k = _cond(blocks, trial)
-                    if k < best * (1 - 1e-9):
-                        chosen, best, changed = trial, k, True
+                cand = np.asarray(groups[g])
+                Mm = M - info[chosen[g]]
+                kappa = _cond_batch(Mm[None] + info[cand])
+                k = int(np.argmin(kappa))
+                if int(cand[k]) != chosen[g] and kappa[k] < best * (1 - 1e-9):
+                    chosen[g], M, best, changed = (
+                        int(cand[k]),
+                        Mm + info[cand[k]],
+                        float(kappa[k]),
+                        True,
+                    )
             if not changed:
                 break
     return chosen
@@ -971,12 +980,15 @@ def select_per_target(
 def _choose_configurations(
     model: RobotModel,
     poses: list[PlannedPose],
-    ans: IKResult,
+    alt: IKResult,
+    row: NDArray[np.int64],
+    rows_ok: set[int],
     o: PlanOptions,
     p_tool: FloatArray,
 ) -> list[PlannedPose]:
     """Swap each reachable Fibonacci pose's configuration for the alternative IK solution of
-    the same target that serves the plan's identifiability best (:func:`select_per_target`)."""
+    the same target (``alt`` row ``row[i]`` for the poses in ``rows_ok``) that serves the plan's
+    identifiability best (:func:`select_per_target`)."""
     qs: list[FloatArray] = []
     groups: list[list[int]] = []
     start: list[int] = []
@@ -985,8 +997,8 @@ def _choose_configurations(
         if not p.reachable:
             continue
         cands = [np.asarray(p.q)]
-        if p.replaced_target is None and ans.solutions is not None and ans.solved is not None:
-            for q in ans.solutions[i][ans.solved[i]]:
+        if i in rows_ok and alt.solutions is not None and alt.solved is not None:
+            for q in alt.solutions[row[i]][alt.solved[row[i]]]:
                 if np.max(np.abs(q - p.q)) > 1e-6 and all(
                     np.max(np.abs(q - c)) > 1e-6 for c in cands
                 ):
@@ -1201,7 +1213,21 @@ def _fibonacci_train(
     elif bad:
         notes.append(f"{len(bad)} unreachable target(s) dropped (reported, not commanded)")
     if o.configuration == "observability":
-        poses = _choose_configurations(model, poses, ans, o, p_tool)
+        # every restart on the chosen hemisphere's reachable targets: alternative solutions
+        from dataclasses import replace
+
+        ok = [i for i in range(len(targets)) if poses[i].reachable and i not in bad]
+        if ok:
+            alt = solve_positions(
+                model,
+                targets[ok],
+                p_tool=p_tool,
+                options=replace(ik, first_stage=ik.restarts),
+                seed=o.seed + 7,
+            )
+            full = np.zeros(len(targets), dtype=int)
+            full[ok] = np.arange(len(ok))
+            poses = _choose_configurations(model, poses, alt, full, set(ok), o, p_tool)
     layers = [
         LayerCount(
             layer=k,
@@ -1333,10 +1359,6 @@ def build_plan(model: RobotModel, options: PlanOptions | None = None) -> Samplin
             model, samples=o.ik.reference_samples, seed=o.seed, p_tool=p_tool
         )
     ik = _replace_ik(o.ik, w_min)
-    if o.strategy == "fibonacci" and o.configuration == "observability":
-        from dataclasses import replace
-
-        ik = replace(ik, first_stage=ik.restarts)  # every restart: alternative solutions
     streams = np.random.SeedSequence(o.seed).spawn(3)
     rng_train, rng_val, rng_pool = (np.random.default_rng(s) for s in streams)
     notes: list[str] = []
