@@ -111,3 +111,36 @@ def test_report_renders_in_headless_chromium(result_json: dict[str, Any], tmp_pa
     # the figures sit below the tables: coloured rows spread over several thousand pixels
     rows = np.flatnonzero((blue | red | green).sum(axis=1) > 3)
     assert rows.max() - rows.min() > 2500
+
+
+def test_report_of_a_real_calibration_in_chromium(tmp_path: Path):
+    from kinecal.calib import robots, simulate
+    from kinecal.calib.error_model import ErrorModelOptions
+    from kinecal.calib.identify import solve
+    from kinecal.calib.problem import build_problem
+
+    nominal = robots.load("space-manipulator")
+    truth = simulate.paper_truth(nominal)
+    rng = np.random.default_rng(21)
+    q = nominal.random_configurations(40, rng)
+    train = simulate.simulate_measurements(truth, q[:30], rng=rng, sigma=1e-5)
+    val = simulate.simulate_measurements(truth, q[30:], rng=rng, sigma=1e-5)
+    em = ErrorModelOptions(kind="dh", markers=False)
+    problem = build_problem(nominal, train, error_model=em, validation=val)
+    result = solve(problem, "pso-lm")
+    page = tmp_path / "real.html"
+    page.write_text(render_report(result), encoding="utf-8")
+    dom = _run(["--dump-dom", page.as_uri()], tmp_path / "profile")
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    html = dom.stdout
+    ids = re.findall(r"<figure id=\"([\w-]+)\" class=\"fig\">", html)
+    assert ids == ["fig-errors-train", "fig-errors-validation", "fig-convergence"]
+    st = result.statistics
+    assert st.validation_after is not None and st.validation_before is not None
+    for s in (st.train_before, st.train_after, st.validation_before, st.validation_after):
+        assert f"<td>{s.mean * 1e3:.4f}</td>" in html
+        assert f"<td>{s.max * 1e3:.4f}</td>" in html
+    assert 'class="badge ok">pass</span>' in html  # export check of the corrected URDF
+    assert "PSO (pso-lm)" in html and "LM (pso-lm)" in html
+    for name in problem.identifiability.unidentifiable:
+        assert re.search(rf'<tr class="unid"><td class="l">{name}</td>', html)
