@@ -278,3 +278,12 @@ def test_outliers_flagged_also_with_linear_loss_when_gross():
     p = make_problem(seed=10, outliers={5: 5e-3})
     r = solve(p, "lm")
     assert bool(r.outliers[5, 0])
+
+
+def test_front_door_rejects_non_problem_and_bad_seed():
+    with pytest.raises(InvalidInput, match="calibration problem"):
+        solve(object(), "lm")  # type: ignore[arg-type]
+    with pytest.raises(InvalidInput, match="seed"):
+        solve(make_problem(), "pso", seed=-1)
+    with pytest.raises(InvalidInput, match="seed"):
+        options_from_dict("pso-lm", {"seed": -3})

@@ -86,6 +86,13 @@ def solve(
     from ..result import build_result
 
     cls, fn = _lookup(method)
+    if not isinstance(problem, Problem):
+        raise InvalidInput(
+            "problem must be a calibration problem (kinecal.calib.problem.build_problem)",
+            loc=["problem"],
+        )
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise InvalidInput(f"seed must be a non-negative integer, got {seed!r}", loc=["seed"])
     if options is None:
         opts: Options = cls()
     elif isinstance(options, Mapping):

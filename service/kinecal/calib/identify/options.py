@@ -108,6 +108,7 @@ class LSOptions:
     def __post_init__(self) -> None:
         _check(self.max_iterations >= 1, "max_iterations", "must be >= 1")
         _check(self.ftol >= 0 and self.xtol >= 0, "ftol/xtol", "must be >= 0")
+        _check(self.seed >= 0, "seed", "must be >= 0")
         _check(0 < self.rcond < 1, "rcond", "must be in (0, 1)")
 
 
@@ -139,6 +140,7 @@ class LMOptions(RobustMixin):
 
     def __post_init__(self) -> None:
         _check(self.mu0 > 0, "mu0", "must be > 0")
+        _check(self.seed >= 0, "seed", "must be >= 0")
         _check(0 < self.mu_decrease < 1, "mu_decrease", "must be in (0, 1)")
         _check(self.mu_increase > 1, "mu_increase", "must be > 1")
         _check(self.mu_max > self.mu0, "mu_max", "must be > mu0")
@@ -178,6 +180,7 @@ class PSOOptions:
 
     def __post_init__(self) -> None:
         _check(self.particles >= 2, "particles", "must be >= 2")
+        _check(self.seed >= 0, "seed", "must be >= 0")
         _check(self.iterations >= 1, "iterations", "must be >= 1")
         _check(0 <= self.w_end <= 1.5 and 0 <= self.w_start <= 1.5, "w_start/w_end", "in [0, 1.5]")
         _check(self.c1 >= 0 and self.c2 >= 0, "c1/c2", "must be >= 0")
@@ -251,6 +254,7 @@ class PSOLMOptions(RobustMixin):
             gtol=self.gtol,
         )
         _check(0 < self.replace_fraction <= 1, "replace_fraction", "must be in (0, 1]")
+        _check(self.seed >= 0, "seed", "must be >= 0")
         _check(self.resample_spread > 0, "resample_spread", "must be > 0")
         _check(self.max_cycles >= 1, "max_cycles", "must be >= 1")
         self._check_robust()
