@@ -317,7 +317,10 @@ def _plan_info(plan: Any) -> tuple[Any, Any, Any, dict[str, Any]]:
                 info["radii_mm"] = ", ".join(f"{r * 1e3:.0f}" for r in s.radii) if s else None
             info["seed"] = o.seed
         if s is not None:
-            info["n_points"] = f"{s.train} of {s.requested} requested ({s.reachable} reachable)"
+            info["n_points"] = (
+                f"{s.train} training of {s.requested} requested, {s.validation} validation; "
+                f"{s.reachable} reachable in all"
+            )
             if s.allocation:
                 info["allocation"] = " / ".join(map(str, s.allocation))
             if s.unreachable:
