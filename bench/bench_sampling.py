@@ -162,6 +162,7 @@ class Row:
     val_truth_mm: float
     val_meas_mm: float
     plan_s: float
+    plan_cpu_s: float
     reachable: int
 
 
@@ -170,6 +171,7 @@ def run_one(nominal: RobotModel, sc: Scenario, opts: dict[str, Any], seed: int) 
     true = dh_truth(nominal) if sc.error_model.kind == "dh" else placement_truth(nominal, rng)
     q_val = nominal.random_configurations(N_VAL, rng)
     t = time.perf_counter()
+    c0 = time.process_time()
     plan: SamplingPlan = build_plan(
         nominal,
         PlanOptions(
@@ -185,6 +187,7 @@ def run_one(nominal: RobotModel, sc: Scenario, opts: dict[str, Any], seed: int) 
         ),
     )
     plan_s = time.perf_counter() - t
+    plan_cpu_s = time.process_time() - c0
     ident = plan.summary.identifiability
     assert ident is not None
     q = plan.q("train")
@@ -202,6 +205,7 @@ def run_one(nominal: RobotModel, sc: Scenario, opts: dict[str, Any], seed: int) 
         val_truth_mm=float(np.linalg.norm(pred - val_clean, axis=1).mean()) * 1e3,
         val_meas_mm=float(np.linalg.norm(pred - val_noisy, axis=1).mean()) * 1e3,
         plan_s=plan_s,
+        plan_cpu_s=plan_cpu_s,
         reachable=plan.summary.train,
     )
 
@@ -218,8 +222,8 @@ def cmd_compare(_: argparse.Namespace) -> None:
             f" σ = {sc.sigma * 1e3:g} mm)\n"
         )
         print(
-            "| strategy | κ (condition) | O1 | rank | val. error vs truth (mm) | "
-            "val. error vs measured (mm) | plan time (s) |"
+            "| strategy | κ median (min–max) | O1 median | rank | val. error vs truth, mm: "
+            "median (min–max) | val. error vs measured (mm) | plan CPU time (s) |"
         )
         print("|---|---|---|---|---|---|---|")
         for name, opts in STRATEGIES:
@@ -228,19 +232,24 @@ def cmd_compare(_: argparse.Namespace) -> None:
             def med(key: str, rows: list[Row] = rows) -> float:
                 return statistics.median(getattr(r, key) for r in rows)
 
+            def span(key: str, fmt: str, rows: list[Row] = rows) -> str:
+                vals = [getattr(r, key) for r in rows]
+                return f"{min(vals):{fmt}}–{max(vals):{fmt}}"
+
             ranks = sorted({r.rank for r in rows})
             print(
-                f"| {name} | {med('kappa'):.2f} | {med('o1'):.3e} | "
-                f"{'/'.join(map(str, ranks))} | {med('val_truth_mm'):.4f} | "
-                f"{med('val_meas_mm'):.4f} | {med('plan_s'):.2f} |"
+                f"| {name} | {med('kappa'):.2f} ({span('kappa', '.1f')}) | {med('o1'):.3e} | "
+                f"{'/'.join(map(str, ranks))} | {med('val_truth_mm'):.4f} "
+                f"({span('val_truth_mm', '.4f')}) | {med('val_meas_mm'):.4f} | "
+                f"{med('plan_cpu_s'):.2f} |"
             )
             sys.stdout.flush()
         print()
 
 
 def cmd_speed(_: argparse.Namespace) -> None:
-    print("| robot | strategy | N | median plan time (s) |")
-    print("|---|---|---|---|")
+    print("| robot | strategy | N | median wall time (s) | median CPU time (s) |")
+    print("|---|---|---|---|---|")
     for robot, r_min, r_max in (
         ("space-manipulator", 0.27, 0.85),
         ("ur10", 0.3, 1.2),
@@ -248,14 +257,19 @@ def cmd_speed(_: argparse.Namespace) -> None:
     ):
         model = robots.load(robot)
         for strategy in ("fibonacci", "random", "optimal"):
-            ts = []
+            ts, cs = [], []
             for seed in (0, 1, 2):
                 t = time.perf_counter()
+                c0 = time.process_time()
                 build_plan(
                     model, PlanOptions(strategy=strategy, r_min=r_min, r_max=r_max, seed=seed)
                 )
                 ts.append(time.perf_counter() - t)
-            print(f"| {robot} | {strategy} | 45 + 10 | {statistics.median(ts):.2f} |")
+                cs.append(time.process_time() - c0)
+            print(
+                f"| {robot} | {strategy} | 45 + 10 | {statistics.median(ts):.2f} | "
+                f"{statistics.median(cs):.2f} |"
+            )
             sys.stdout.flush()
 
 

@@ -17,6 +17,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..calib.error_model import ErrorModelOptions
 from ..calib.errors import InvalidInput
 from ..calib.ik import IKOptions
 from ..calib.sampling import (
@@ -114,6 +115,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="error model of the identifiability figures (default: dh for DH robots)",
     )
     p.add_argument(
+        "--hold-markers",
+        action="store_true",
+        help="identifiability with the marker offsets held (not identified)",
+    )
+    p.add_argument(
         "--frame",
         choices=("base", "tracker"),
         default="base",
@@ -145,7 +151,7 @@ def _triple(text: str, scale: float, what: str) -> tuple[float, float, float]:
     return (vals[0], vals[1], vals[2])
 
 
-def options_from_args(args: argparse.Namespace) -> PlanOptions:
+def options_from_args(args: argparse.Namespace, *, model_has_dh: bool = True) -> PlanOptions:
     """The :class:`PlanOptions` (SI) of the command-line arguments."""
     ls = length_scale(args.length_unit)
     angle_scale(args.angle_unit)
@@ -180,7 +186,12 @@ def options_from_args(args: argparse.Namespace) -> PlanOptions:
         candidates=args.candidates,
         criterion=args.criterion,
         configuration=args.configuration,
-        error_model=args.error_model,
+        error_model=ErrorModelOptions(
+            kind=args.error_model or ("dh" if model_has_dh else "joint-placement"),
+            markers=not args.hold_markers,
+        )
+        if (args.error_model is not None or args.hold_markers)
+        else None,
         frame=args.frame,
         markers=markers,
         seed=args.seed,
@@ -225,10 +236,10 @@ def summary_lines(plan: SamplingPlan, length_unit: str) -> list[str]:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    options = options_from_args(args)
     if args.out is not None and args.out.suffix.lower() not in (".csv", ".json"):
         raise InvalidInput(f"--out must end in .csv or .json, got {args.out.name!r}", loc=["out"])
     model = resolve_robot(args.robot)
+    options = options_from_args(args, model_has_dh=model.dh is not None)
     plan = build_plan(model, options)
     for line in summary_lines(plan, args.length_unit):
         print(line, file=sys.stderr)
