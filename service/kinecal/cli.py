@@ -28,7 +28,15 @@ def _build_parser() -> argparse.ArgumentParser:
 
 #: Modules of :mod:`kinecal.commands`; each defines ``register(subparsers)`` and sets
 #: ``handler`` (a ``Handler``) as the parser default of every subcommand it adds.
-COMMAND_MODULES: tuple[str, ...] = ("robots", "importer", "calibrate", "demo")
+COMMAND_MODULES: tuple[str, ...] = (
+    "robots",
+    "importer",
+    "plan",
+    "serve",
+    "worker",
+    "calibrate",
+    "demo",
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
