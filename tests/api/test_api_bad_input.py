@@ -381,8 +381,9 @@ def test_wrong_state(service: Any, robot_id: str, measurement_id: str) -> None:
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         job = client.get(f"/v1/jobs/{job_id}").json()
-        if job["status"] == "queued":
-            assert_problem(client.get(f"/v1/jobs/{job_id}/urdf"), 409, ["path", "job_id"], "queued")
+        if job["status"] in ("queued", "running"):  # not yet: 409 naming the state
+            body = assert_problem(client.get(f"/v1/jobs/{job_id}/urdf"), 409, ["path", "job_id"])
+            assert "queued" in body["detail"] or "running" in body["detail"]
         if job["status"] in ("failed", "succeeded", "canceled"):
             break
         time.sleep(0.05)

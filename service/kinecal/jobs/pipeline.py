@@ -154,6 +154,32 @@ def build(session: Session, spec: JobSpec) -> Any:
     return build_problem(model, measurements, error_model=spec.error_model, validation=validation)
 
 
+_VALIDATED: OrderedDict[tuple[str, ...], bool] = OrderedDict()
+_VALIDATED_SIZE = 4096
+
+
+def validate(session: Session, spec: JobSpec, *, key: str = "") -> None:
+    """Check that ``spec``'s problem can be built (robot, measurement sets, error model,
+    identifiability), raising the core's ``CalibError``. Inputs are immutable, so a combination
+    that built once is remembered (``key`` separates databases)."""
+    ident = (
+        key,
+        spec.robot_id,
+        spec.measurement_id,
+        spec.validation_measurement_id or "",
+        spec.error_model,
+    )
+    with _MODEL_CACHE_LOCK:
+        if ident in _VALIDATED:
+            _VALIDATED.move_to_end(ident)
+            return
+    build(session, spec)
+    with _MODEL_CACHE_LOCK:
+        _VALIDATED[ident] = True
+        while len(_VALIDATED) > _VALIDATED_SIZE:
+            _VALIDATED.popitem(last=False)
+
+
 class _Monitor:
     """Progress writer and cancel poller of one running attempt (throttled DB access)."""
 
@@ -174,7 +200,7 @@ class _Monitor:
         self.time_limit_s = time_limit_s
         self.interval_s = interval_s
         self.alive = alive
-        self.last_write = 0.0
+        self.last_write = time.monotonic()  # the claim just wrote the row
         self.last_phase: str | None = None
         self.last_iteration = 0
         self.stop = False
@@ -187,11 +213,13 @@ class _Monitor:
             self.stop, self.reason = True, "lost"
 
     def progress(self, phase: str, iteration: int, cost: float) -> None:
+        """The solver's progress callback: kept in memory, written to the job row at most every
+        ``interval_s`` (a fast job writes nothing between its claim and its result)."""
+        self.last_phase = phase
         self.last_iteration = int(iteration)
         now = time.monotonic()
         self._check(now)
-        if phase != self.last_phase or now - self.last_write >= self.interval_s:
-            self.last_phase = phase
+        if not self.stop and now - self.last_write >= self.interval_s:
             self.last_write = now
             with self.db.session() as session:
                 if JobRepository(session).report_progress(
@@ -203,6 +231,8 @@ class _Monitor:
             raise Canceled(self.message())
 
     def cancel(self) -> bool:
+        """The solver's cancel callback: the time limit, and the database flag polled at most
+        every ``interval_s``."""
         now = time.monotonic()
         self._check(now)
         if not self.stop and now - self.last_write >= self.interval_s:
@@ -214,7 +244,7 @@ class _Monitor:
         return self.stop
 
     def phase(self, phase: str) -> None:
-        """Record a pipeline phase (loading, export, ...) and honour a pending cancel."""
+        """Enter a pipeline phase (loading, export, ...) and honour a pending cancel."""
         self.progress(phase, self.last_iteration, float("nan"))
 
     def message(self) -> str:

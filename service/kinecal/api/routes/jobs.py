@@ -18,9 +18,9 @@ from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobo
 from ...jobs.pipeline import (
     JobSpec,
     RobotNotFound,
-    build,
     default_error_model,
     load_robot,
+    validate,
 )
 from ...store import JobRepository, JobRow, MeasurementRepository
 from ...store.repositories import new_id
@@ -112,7 +112,7 @@ def create_job(
     )
     try:
         with db.session() as session:
-            build(session, spec)  # the problem must be buildable (identifiable, consistent)
+            validate(session, spec, key=db.url)  # buildable: identifiable, consistent
     except CalibError as exc:
         raise _problem_locs(exc) from None
     row = JobRow(

@@ -1,0 +1,288 @@
+"""Service benchmark against a real server process (embedded default: SQLite, local workers).
+
+    .venv/bin/python bench/bench_service.py [--workers N] [--latency-runs 30] [--jobs 200]
+                                            [--clients 20]
+
+1. 45-pose ``lm`` job, submit → ``succeeded`` → URDF downloaded: median and p90 (ms), one
+   client, sequential (target: median ≤ 150 ms).
+2. ``--jobs`` jobs (45-pose ``lm``) submitted by ``--clients`` concurrent clients that poll
+   their jobs: every job must end ``succeeded``, none lost or duplicated; jobs/s and p50/p99 of
+   ``GET /v1/jobs/{id}`` while the workers are busy (target p99 ≤ 50 ms).
+3. RSS of the service process (and of its workers) after the first 10 of those jobs and after
+   all of them (target: within 20 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+TERMINAL = {"succeeded", "failed", "canceled"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def start_server(workdir: Path, workers: int) -> tuple[subprocess.Popen[bytes], str]:
+    port = free_port()
+    env = {
+        **os.environ,
+        "KINECAL_DATABASE_URL": f"sqlite:///{workdir / 'kinecal.db'}",
+        "KINECAL_WORKERS": str(workers),
+        "KINECAL_LOG_LEVEL": "warning",
+    }
+    argv = [
+        sys.executable,
+        "-m",
+        "uvicorn",
+        "--factory",
+        "kinecal.api:create_app",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        "--log-level",
+        "warning",
+    ]
+    process = subprocess.Popen(argv, env=env, cwd=workdir)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{url}/v1/health", timeout=2).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    else:
+        process.kill()
+        raise RuntimeError("server did not start")
+    # wait until the workers have imported the core (first job would pay for it otherwise)
+    time.sleep(3.0)
+    return process, url
+
+
+def setup(client: httpx.Client) -> tuple[str, str]:
+    """A DH robot and a 45-pose measurement set of a perturbed copy (σ = 0.01 mm)."""
+    from kinecal.calib.dh import DHTable
+    from kinecal.calib.model import RobotModel
+
+    table = json.loads((ROOT / "robots" / "space-manipulator" / "dh.json").read_text())
+    robot = client.post("/v1/robots", json={"name": "bench-arm", "dh": table}).json()["id"]
+    rng = np.random.default_rng(0)
+    truth = json.loads(json.dumps(table))
+    for joint in truth["joints"]:
+        for key, size in (("theta", 0.1), ("alpha", 0.1), ("d", 0.5), ("a", 0.5)):
+            joint[key] += float(rng.normal(0, size))
+    true_model = RobotModel.from_dh(DHTable.from_dict(truth))
+    q = np.asarray(true_model.random_configurations(45, rng))
+    p = np.asarray(true_model.positions(q)) * 1e3 + rng.normal(0, 0.01, (45, 3))
+    body = {
+        "angle_unit": "rad",
+        "length_unit": "mm",
+        "frame": "base",
+        "markers": ["smr1"],
+        "poses": [
+            {"id": f"p{i}", "q": q[i].tolist(), "points": [p[i].tolist()]} for i in range(45)
+        ],
+    }
+    r = client.post(f"/v1/robots/{robot}/measurements", json=body)
+    r.raise_for_status()
+    return robot, r.json()["id"]
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q))
+
+
+def bench_latency(client: httpx.Client, robot: str, ms: str, runs: int) -> list[float]:
+    times = []
+    for i in range(runs + 2):
+        t0 = time.perf_counter()
+        r = client.post(
+            "/v1/jobs", json={"robot_id": robot, "measurement_id": ms, "method": "lm", "seed": i}
+        )
+        job = r.json()["id"]
+        while True:
+            status = client.get(f"/v1/jobs/{job}").json()["status"]
+            if status in TERMINAL:
+                break
+            time.sleep(0.002)
+        assert status == "succeeded", status
+        urdf = client.get(f"/v1/jobs/{job}/urdf")
+        assert urdf.status_code == 200 and "<robot" in urdf.text
+        if i >= 2:  # two warm-up runs
+            times.append((time.perf_counter() - t0) * 1e3)
+    return times
+
+
+def bench_throughput(
+    url: str, robot: str, ms: str, n_jobs: int, n_clients: int, server_pid: int
+) -> dict[str, Any]:
+    per_client = n_jobs // n_clients
+    latencies: list[float] = []
+    submitted: list[str] = []
+    final: dict[str, str] = {}
+    lock = threading.Lock()
+    rss_after_10: dict[str, float] = {}
+    start = threading.Barrier(n_clients + 1)
+
+    def watch_rss() -> None:
+        with httpx.Client(base_url=url, timeout=30) as c:
+            while True:
+                done = c.get(
+                    "/v1/jobs", params={"status": "succeeded", "robot_id": robot, "limit": 1}
+                ).json()["total"]
+                if done - baseline >= 10:
+                    rss_after_10["api"] = rss_mib(server_pid)
+                    rss_after_10["workers"] = sum(rss_mib(p) for p in children(server_pid))
+                    return
+                time.sleep(0.02)
+
+    def client_main(k: int) -> None:
+        with httpx.Client(base_url=url, timeout=30) as c:
+            start.wait()
+            mine = []
+            for i in range(per_client):
+                r = c.post(
+                    "/v1/jobs",
+                    json={
+                        "robot_id": robot,
+                        "measurement_id": ms,
+                        "method": "lm",
+                        "seed": k * 1000 + i,
+                    },
+                )
+                assert r.status_code == 202, r.text
+                mine.append(r.json()["id"])
+            with lock:
+                submitted.extend(mine)
+            pending = set(mine)
+            while pending:
+                for job in list(pending):
+                    t0 = time.perf_counter()
+                    r = c.get(f"/v1/jobs/{job}")
+                    dt = (time.perf_counter() - t0) * 1e3
+                    status = r.json()["status"]
+                    with lock:
+                        latencies.append(dt)
+                    if status in TERMINAL:
+                        pending.discard(job)
+                        with lock:
+                            final[job] = status
+                time.sleep(0.02)
+
+    with httpx.Client(base_url=url, timeout=30) as c:
+        baseline = c.get(
+            "/v1/jobs", params={"status": "succeeded", "robot_id": robot, "limit": 1}
+        ).json()["total"]
+    threads = [threading.Thread(target=client_main, args=(k,)) for k in range(n_clients)]
+    watcher = threading.Thread(target=watch_rss)
+    for t in threads:
+        t.start()
+    watcher.start()
+    t0 = time.perf_counter()
+    start.wait()
+    for t in threads:
+        t.join()
+    elapsed = time.perf_counter() - t0
+    watcher.join(timeout=5)
+    with httpx.Client(base_url=url, timeout=30) as c:
+        total = c.get("/v1/jobs", params={"robot_id": robot, "limit": 1}).json()["total"]
+    return {
+        "jobs": len(submitted),
+        "unique": len(set(submitted)),
+        "succeeded": sum(1 for s in final.values() if s == "succeeded"),
+        "stored_total": total,
+        "elapsed_s": elapsed,
+        "jobs_per_s": len(submitted) / elapsed,
+        "get_p50_ms": pct(latencies, 50),
+        "get_p99_ms": pct(latencies, 99),
+        "get_n": len(latencies),
+        "rss_api_10": rss_after_10.get("api", float("nan")),
+        "rss_workers_10": rss_after_10.get("workers", float("nan")),
+        "rss_api_all": rss_mib(server_pid),
+        "rss_workers_all": sum(rss_mib(p) for p in children(server_pid)),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--latency-runs", type=int, default=30)
+    parser.add_argument("--jobs", type=int, default=200)
+    parser.add_argument("--clients", type=int, default=20)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        process, url = start_server(Path(tmp), args.workers)
+        try:
+            with httpx.Client(base_url=url, timeout=30) as client:
+                robot, ms = setup(client)
+                lat = bench_latency(client, robot, ms, args.latency_runs)
+            tp = bench_throughput(url, robot, ms, args.jobs, args.clients, process.pid)
+        finally:
+            process.terminate()
+            process.wait(timeout=30)
+    expected_total = args.latency_runs + 2 + tp["jobs"]
+    print(f"machine: {os.cpu_count()} cores; workers: {args.workers}; SQLite; uvicorn")
+    print(
+        f"1. 45-pose lm job submit -> succeeded -> URDF, {len(lat)} runs: "
+        f"median {statistics.median(lat):.1f} ms, p90 {pct(lat, 90):.1f} ms, "
+        f"min {min(lat):.1f} ms"
+    )
+    print(
+        f"2. {tp['jobs']} jobs by {args.clients} clients: {tp['succeeded']} succeeded, "
+        f"{tp['unique']} unique ids, {tp['stored_total']} stored (expected {expected_total}); "
+        f"{tp['jobs_per_s']:.1f} jobs/s over {tp['elapsed_s']:.1f} s; GET /v1/jobs/{{id}} "
+        f"p50 {tp['get_p50_ms']:.1f} ms, p99 {tp['get_p99_ms']:.1f} ms ({tp['get_n']} GETs)"
+    )
+    print(
+        f"3. RSS after 10 jobs: API {tp['rss_api_10']:.0f} MiB, workers "
+        f"{tp['rss_workers_10']:.0f} MiB; after {tp['jobs']}: API {tp['rss_api_all']:.0f} MiB "
+        f"({100 * (tp['rss_api_all'] / tp['rss_api_10'] - 1):+.1f} %), workers "
+        f"{tp['rss_workers_all']:.0f} MiB "
+        f"({100 * (tp['rss_workers_all'] / tp['rss_workers_10'] - 1):+.1f} %)"
+    )
+    ok = tp["succeeded"] == tp["jobs"] == tp["unique"] and tp["stored_total"] == expected_total
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,56 @@
+"""The README's "REST walkthrough" runs, as written, against a real ``kinecal serve`` process."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pinocchio as pin
+from kinecal_testkit import Server
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def walkthrough_blocks() -> list[str]:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    match = re.search(r"^## REST walkthrough\n(.*?)(?=^## |\Z)", text, flags=re.S | re.M)
+    assert match, "README.md has no '## REST walkthrough' section"
+    return re.findall(r"```bash\n(.*?)```", match.group(1), flags=re.S)
+
+
+def test_readme_walkthrough(tmp_path: Path) -> None:
+    assert shutil.which("curl") and shutil.which("jq"), "the walkthrough needs curl and jq"
+    serve, *steps = walkthrough_blocks()
+    assert serve.strip() == "kinecal serve"
+    assert steps and "curl" in steps[0]
+    # the walkthrough runs from the repository root: give it the files it reads
+    (tmp_path / "robots" / "space-manipulator").mkdir(parents=True)
+    shutil.copy(
+        ROOT / "robots" / "space-manipulator" / "dh.json",
+        tmp_path / "robots" / "space-manipulator" / "dh.json",
+    )
+    with Server(tmp_path / "kinecal.db", workers=2, command="kinecal") as server:
+        env = {
+            **os.environ,
+            "KINECAL_URL": server.url,
+            "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+        }
+        script = "set -euo pipefail\n" + "\n".join(steps)
+        run = subprocess.run(
+            ["bash", "-c", script],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert run.returncode == 0, f"stdout:\n{run.stdout}\nstderr:\n{run.stderr}\n{server.log()}"
+    out = run.stdout
+    assert "space-manipulator" in out and '"status":422' in out.replace(" ", "")
+    assert (tmp_path / "plan.csv").read_text().startswith("pose_id,joint_1")
+    model = pin.buildModelFromXML((tmp_path / "my-arm-calibrated.urdf").read_text())
+    assert model.nq == 6
