@@ -91,7 +91,7 @@ def private_redis_db() -> Iterator[str]:
 
 def measurement_body(n_poses: int, seed: int, *, sigma_mm: float = 0.01) -> dict[str, Any]:
     """A JSON measurement upload: ``n_poses`` random poses of a perturbed space manipulator
-    (:mod:`kinecal.calib.simulate`: d, a off by 0.2-0.5 mm, θ, α by 0.05-0.1°), the flange
+    (:func:`kinecal.calib.simulate.perturb_dh` with its defaults), the flange
     origin measured in the base frame with Gaussian noise ``sigma_mm`` per axis."""
     from kinecal.calib import robots
     from kinecal.calib.model import RobotModel
@@ -100,14 +100,7 @@ def measurement_body(n_poses: int, seed: int, *, sigma_mm: float = 0.01) -> dict
     nominal = robots.load(ROBOT_ID)
     assert nominal.dh is not None
     rng = np.random.default_rng(seed)
-    truth = RobotModel.from_dh(
-        perturb_dh(
-            nominal.dh,
-            rng,
-            length_m=(0.2e-3, 0.5e-3),
-            angle_rad=(np.radians(0.05), np.radians(0.1)),
-        )
-    )
+    truth = RobotModel.from_dh(perturb_dh(nominal.dh, rng))  # d, a ±1 mm; θ, α ±0.5°
     q = np.asarray(nominal.random_configurations(n_poses, rng))
     measured = simulate_measurements(
         truth, q, rng=rng, sigma=sigma_mm * 1e-3, marker_names=["smr1"], frame="base"
@@ -226,13 +219,15 @@ class Cluster:
         self.api.send_signal(signal.SIGKILL)
         self.api.wait(timeout=10)
 
-    def start_worker(self, name: str, concurrency: int = 1) -> subprocess.Popen[bytes]:
+    def start_worker(
+        self, name: str, concurrency: int = 1, loglevel: str = "info"
+    ) -> subprocess.Popen[bytes]:
         kinecal = str(Path(sys.executable).with_name("kinecal"))
         argv = [
             kinecal,
             "worker",
             f"--concurrency={concurrency}",
-            "--loglevel=warning",
+            f"--loglevel={loglevel}",
             f"--hostname={name}@{socket.gethostname()}",
         ]
         process = self._spawn(argv, f"worker-{name}")
