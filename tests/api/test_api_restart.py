@@ -30,7 +30,7 @@ def test_kill_and_restart(tmp_path: Path) -> None:
         r = client.post(f"/v1/robots/{robot['id']}/measurements", json=body)
         assert r.status_code == 201
         upload = r.json()
-        # jobs long enough (~1 s each) that two are running when the server dies
+        # jobs long enough (~0.5 s each) that two are running when the server dies
         jobs = []
         for seed in range(4):
             r = client.post(
@@ -39,7 +39,7 @@ def test_kill_and_restart(tmp_path: Path) -> None:
                     "robot_id": robot["id"],
                     "measurement_id": upload["id"],
                     "method": "pso",
-                    "options": {"iterations": 800},
+                    "options": {"iterations": 400},
                     "seed": seed,
                 },
             )

@@ -211,7 +211,7 @@ def test_supervisor_kills_workers_of_overdue_and_stuck_jobs(pool: Any) -> None:
 def test_worker_crash_requeues_the_job(pool: Any) -> None:
     runner, db, mid = pool
     restarts = runner.restarts
-    job_id = add_job(db, mid, method="pso", options={"iterations": 3000})
+    job_id = add_job(db, mid, method="pso", options={"iterations": 1500})
     runner.submit(job_id)
     row = wait_for(lambda: (r := job(db, job_id)).status == "running" and r.iteration and r)
     pid = int(str(row.worker).rsplit(":", 1)[1])
