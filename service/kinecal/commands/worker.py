@@ -57,7 +57,29 @@ def register(sub: Any) -> None:
         default=120.0,
         help="seconds to wait for the API to create/migrate the database schema (default 120)",
     )
+    worker.add_argument(
+        "--ping",
+        action="store_true",
+        help="health check: exit 0 when a worker on this host announced itself in the broker "
+        "recently, 1 otherwise (no worker is started)",
+    )
     worker.set_defaults(handler=run_worker_command)
+
+
+def ping(settings: Any) -> int:
+    """0 when a worker of this host is alive (announced within its reaper period), else 1."""
+    import socket
+
+    from ..jobs.celery import Fleet
+
+    try:
+        alive = [w for w in Fleet(settings).workers() if w.get("host") == socket.gethostname()]
+    except Exception as exc:
+        print(f"kinecal: broker unreachable: {exc}", file=sys.stderr)
+        return 1
+    for worker in alive:
+        print(f"{worker['node']}: alive (concurrency {worker['concurrency']})")
+    return 0 if alive else 1
 
 
 def _wait_for_schema(database_url: str, timeout_s: float) -> bool:
@@ -96,6 +118,8 @@ def run_worker_command(args: argparse.Namespace) -> int:
     if args.database_url is not None:
         overrides["database_url"] = args.database_url
     settings = Settings(**overrides)
+    if args.ping:
+        return ping(settings)
     logging.basicConfig(
         level=settings.log_level.upper(),
         format="%(asctime)s %(levelname)s %(name)s[%(process)d] %(message)s",
