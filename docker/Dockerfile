@@ -11,7 +11,7 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY service ./service
 RUN python -m venv /opt/venv \
- && /opt/venv/bin/pip install . \
+ && /opt/venv/bin/pip install ".[distributed]" \
  && find /opt/venv -name "__pycache__" -type d -prune -exec rm -rf {} +
 
 FROM python:3.11-slim
