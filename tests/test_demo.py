@@ -2,9 +2,10 @@
 
 The default study is the paper's: Table 3 truth, the layered Fibonacci plan (45 points, 4
 layers, α = 0.7), 10 random validation poses, σ = 0.01 mm. Tolerances come from the noise:
-the covariance σ²(JᵀJ)⁻¹ of the identified parameters predicts the RMS error a perfect
-identification still has on the validation poses (the plan's noise floor); issue 3's
-scenario S bounds are checked on poses spread over the workspace (``--strategy random``).
+issue 3's scenario S bounds (validation mean ≤ σ against the truth, ≤ 1.15 × the mean noise
+norm against the measurements), and the covariance σ²(JᵀJ)⁻¹ of the identified parameters,
+which predicts the RMS error a perfect identification still has on the validation poses (the
+plan's noise floor). Scenario S proper (poses spread over the workspace) is checked too.
 """
 
 from __future__ import annotations
@@ -89,6 +90,9 @@ def test_demo_lm_and_pso_lm_reach_the_noise_floor(demo_run):
         # against the measurements: the noise plus the floor, in quadrature (per axis)
         bound = 1.15 * noise_mm * math.sqrt(1.0 + floor**2 / (3.0 * sigma_mm**2))
         assert r["validation"]["mean_mm"] <= bound
+        # issue 3 scenario S bounds, on the default (paper's) study
+        assert r["validation_truth"]["mean_mm"] <= sigma_mm
+        assert r["validation"]["mean_mm"] <= 1.15 * noise_mm
         # the identified parameters match the noise-free reference to a few σ-equivalents
         assert r["param_error_mm"] < 0.05 and r["param_error_deg"] < 0.02
     # the three converging identifiers agree; PSO alone stalls far above the noise

@@ -408,7 +408,8 @@ def explanation(study: StudyResult) -> list[str]:
             "against the truth, at that floor: what remains is the measurement noise "
             "propagated through this set of poses, not a solver shortfall."
         )
-        if o.strategy == "fibonacci" and summ.hemisphere is not None:
+        failed = any("NO" in c for c in noise_level_checks(study))
+        if failed and o.strategy == "fibonacci" and summ.hemisphere is not None:
             text += (
                 f" The layered Fibonacci plan covers one hemisphere ({summ.hemisphere.label}; "
                 f"{len(summ.replaced)} of {summ.requested} targets were out of reach at these "
