@@ -218,6 +218,9 @@ def comparison_figure(
         ax_t.bar(x[okt], tm[okt] * 1e3, color=[c for c, o in zip(colors, okt, strict=True) if o])
         for i, t in zip(x[okt], tm[okt], strict=True):
             ax_t.text(i, t * 1e3, _fmt_time(float(t)), ha="center", va="bottom", fontsize=7)
+        pos_t = tm[okt][tm[okt] > 0]
+        if pos_t.size and pos_t.max() / pos_t.min() > 50:
+            ax_t.set_yscale("log")
         ax_t.set_xticks(x, names, rotation=20)
         ax_t.set_ylabel("wall time (ms)")
         ax_t.set_title("time")
@@ -275,7 +278,7 @@ def convergence_figure(
         ax.set_xlabel("iteration (all phases, in order)")
         ax.set_ylabel(f"cost f ({label})")
         ax.set_title(title)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="lower left")
         return _encode(fig, fmt)
 
 
