@@ -10,7 +10,8 @@ Residuals are ``model − measured`` (m) for every seen (pose, marker, axis), in
 Weights: with per-point σ, ``weights`` are ``∝ 1/σ`` normalised to RMS 1 over the measurement
 rows (dimensionless), so the weighted cost stays in m² and equals the unweighted one for equal σ.
 Cost (the paper's eq 9): ``cost(x) = (1/m) Σ_rows (w_r r_r)²`` (m²), i.e. the mean over the m
-poses of the squared error norm (summed over the pose's markers), ridge rows included.
+poses (those with at least one seen marker) of the squared error norm (summed over the pose's
+markers), ridge rows included.
 """
 
 from __future__ import annotations
@@ -185,11 +186,11 @@ class CalibrationProblem:
     _meas0: Array = field(repr=False)  # (m, k, 3) measured, 0 where unseen
     _wgrid: Array = field(repr=False)  # (m, k, 3) weight per coordinate, 0 where unseen
     _rows: NDArray[np.int64] = field(repr=False)  # (R_meas,) flat index into (m*k*3)
-    _measT: Array = field(repr=False)  # (3, m*k) measured, 0 where unseen
-    _wT: Array = field(repr=False)  # (3, m*k) weights, 0 where unseen
-    _rowsT: NDArray[np.int64] = field(repr=False)  # (R_meas,) flat index into (3*m*k)
+    _measM: Array = field(repr=False)  # (m*k, 3) measured, 0 where unseen
+    _wM: Array = field(repr=False)  # (m*k, 3) weights, 0 where unseen
     _ridge_idx: NDArray[np.int64] = field(repr=False)
     _ridge_w: Array = field(repr=False)
+    _m_eff: int = field(repr=False, default=1)  # poses with at least one seen marker
 
     # ------------------------------------------------------------------ sizes and names
     @property
@@ -204,6 +205,11 @@ class CalibrationProblem:
     @property
     def n_poses(self) -> int:
         return self.measurements.n_poses
+
+    @property
+    def n_seen_poses(self) -> int:
+        """Poses with at least one seen marker: the m of the cost (eq 9)."""
+        return self._m_eff
 
     @property
     def n_measurement_residuals(self) -> int:
@@ -295,7 +301,7 @@ class CalibrationProblem:
         """(S, R) residuals for a swarm X (S, P), vectorised over particles and poses."""
         Xa = self._check_X(X)
         S = Xa.shape[0]
-        r = (self._ev.predict_T(Xa) - self._measT).reshape(S, -1)[:, self._rowsT]
+        r = (self._ev.predict_h(Xa)[..., :3] - self._measM).reshape(S, -1)[:, self._rows]
         if weighted:
             r = r * self.weights[None, : r.shape[1]]
         if self._ridge_idx.size:
@@ -311,12 +317,12 @@ class CalibrationProblem:
         """(S,) :meth:`cost` for a swarm X (S, P)."""
         Xa = self._check_X(X)
         S = Xa.shape[0]
-        d = ((self._ev.predict_T(Xa) - self._measT) * self._wT).reshape(S, -1)
+        d = ((self._ev.predict_h(Xa)[..., :3] - self._measM) * self._wM).reshape(S, -1)
         c = np.einsum("si,si->s", d, d)
         if self._ridge_idx.size:
             rr = self._ridge_w * (Xa[:, self._ridge_idx] - self.x0[self._ridge_idx])
             c = c + np.einsum("si,si->s", rr, rr)
-        out: Array = c / self.n_poses
+        out: Array = c / self._m_eff
         return out
 
     # ------------------------------------------------------------------ corrected pieces
@@ -509,6 +515,7 @@ def build_problem(
         wpt = np.ones((m, k))
     wgrid = np.where(seen[..., None], wpt[..., None], 0.0) * np.ones((1, 1, 3))
     wmeas = wgrid.reshape(-1)[rows]
+    m_eff = int(seen.any(axis=1).sum())
 
     # identifiability on the real poses and markers, at x0
     Jp, _ = ev.jacobian(x0)
@@ -519,7 +526,7 @@ def build_problem(
     rank_of = {"registration": 0, "marker": 1}
     priority = np.array([rank_of.get(p.group, 2) for p in em.parameters])
     info, ident = analyze(
-        J0, scales, em.names, candidates, n_poses=m, rtol=opts.rank_rtol, priority=priority
+        J0, scales, em.names, candidates, n_poses=m_eff, rtol=opts.rank_rtol, priority=priority
     )
 
     # generic identifiable count: the same model on well-spread random poses, all markers seen
@@ -586,9 +593,9 @@ def build_problem(
         _meas0=_ro(meas0),
         _wgrid=_ro(wgrid),
         _rows=_ro(rows),
-        _measT=_ro(meas0.reshape(m * k, 3).T.copy()),
-        _wT=_ro(wgrid.reshape(m * k, 3).T.copy()),
-        _rowsT=_ro((rows % 3) * (m * k) + rows // 3),
+        _measM=_ro(meas0.reshape(m * k, 3)),
+        _wM=_ro(wgrid.reshape(m * k, 3)),
         _ridge_idx=_ro(ridge_idx),
         _ridge_w=_ro(ridge_w),
+        _m_eff=m_eff,
     )

@@ -191,14 +191,16 @@ class ChainEvaluator:
     n_parameters: int
     q: Array
     _c: _Compiled
-    _cosk: Array  # (n, m·k) cos q repeated per marker
-    _sink: Array
     _qk: Array  # (n, m·k)
+    _ek: NDArray[np.complex128]  # (n, m·k) exp(i q) repeated per marker
     _Jq: Array  # (n, m, 4, 4) joint motions
     _col_slot: IntArray  # (C,) slot of each geometric Jacobian column
     _col_param: IntArray  # (C,) parameter index of each column
     _col_pos: IntArray  # (C,) position of the column within its slot
     _cmax: int  # most columns in one slot
+    _st_blk: IntArray  # (C1,) DH block of each slot-opening column
+    _st_par: IntArray  # (C1,) its (θ, d, a, α, β) position
+    _dynamic: tuple[tuple[int, int, tuple[int, ...]], ...]  # other parametrised blocks
 
     @classmethod
     def create(cls, chain: Chain, q: Array, n_parameters: int) -> ChainEvaluator:
@@ -206,9 +208,8 @@ class ChainEvaluator:
         m, n = qa.shape
         k = chain.marker_p0.shape[0]
         comp = compile_chain(chain, n_parameters)
-        cosk = np.repeat(np.cos(qa).T, k, axis=1)
-        sink = np.repeat(np.sin(qa).T, k, axis=1)
         qk = np.repeat(qa.T, k, axis=1)
+        ek = np.exp(1j * qk)
         Jq = np.zeros((n, m, 4, 4))
         Jq[:, :, range(4), range(4)] = 1.0
         for i, kind in enumerate(chain.joint_kinds):
@@ -217,20 +218,33 @@ class ChainEvaluator:
             else:
                 c, s = np.cos(qa[:, i]), np.sin(qa[:, i])
                 Jq[i, :, 0, 0], Jq[i, :, 0, 1], Jq[i, :, 1, 0], Jq[i, :, 1, 1] = c, -s, s, c
+        # Jacobian columns: first the DH rows that open their slot (their twists are already in
+        # the slot entry frame: one gather), then every other parametrised block (its twists are
+        # moved to the slot entry frame by the adjoint of the partial slot product at run time)
         col_slot: list[int] = []
         col_param: list[int] = []
+        st_blk: list[int] = []
+        st_par: list[int] = []
+        dynamic: list[tuple[int, int, tuple[int, ...]]] = []  # (slot, position, param positions)
         for si, seq in enumerate(comp.slot_blocks):
-            for kind, bid in seq:
+            for pos_in_seq, (kind, bid) in enumerate(seq):
                 if kind == "dh":
-                    for pi in comp.dh_index[bid]:
-                        if pi < n_parameters:
-                            col_slot.append(si)
-                            col_param.append(int(pi))
+                    keep = tuple(j for j in range(5) if comp.dh_index[bid, j] < n_parameters)
+                    if pos_in_seq == 0:
+                        st_blk += [bid] * len(keep)
+                        st_par += list(keep)
+                        col_slot += [si] * len(keep)
+                        col_param += [int(comp.dh_index[bid, j]) for j in keep]
+                    elif keep:
+                        dynamic.append((si, pos_in_seq, keep))
                 elif kind == "exp6":
-                    for pi in comp.ex_index[bid]:
-                        col_slot.append(si)
-                        col_param.append(int(pi))
-        arrays = (qa, cosk, sink, qk, Jq)
+                    dynamic.append((si, pos_in_seq, tuple(range(6))))
+        for si, pos_in_seq, keep in dynamic:
+            kind, bid = comp.slot_blocks[si][pos_in_seq]
+            col_slot += [si] * len(keep)
+            idx = comp.dh_index[bid] if kind == "dh" else comp.ex_index[bid]
+            col_param += [int(idx[j]) for j in keep]
+        arrays = (qa, qk, ek, Jq)
         for arr in arrays:
             arr.flags.writeable = False
         cs = np.array(col_slot, dtype=np.int64)
@@ -243,14 +257,16 @@ class ChainEvaluator:
             n_parameters,
             qa,
             comp,
-            cosk,
-            sink,
             qk,
+            ek,
             Jq,
             cs,
             np.array(col_param, dtype=np.int64),
             pos,
             cmax,
+            np.array(st_blk, dtype=np.int64),
+            np.array(st_par, dtype=np.int64),
+            tuple(dynamic),
         )
 
     @property
@@ -306,38 +322,37 @@ class ChainEvaluator:
         return p
 
     # ------------------------------------------------------------------ swarm evaluation
-    def predict_T(self, X: Array) -> Array:
-        """Marker positions in the measurement frame, (S, 3, m·k) (pose-major, then marker)."""
+    def predict_h(self, X: Array) -> Array:
+        """Marker positions in the measurement frame, homogeneous (S, m·k, 4) (pose-major, then
+        marker; last column 1). Joint rotations act on (x + iy) as one complex product."""
         Xa = np.asarray(X, dtype=float)
+        S = Xa.shape[0]
         m = self.n_poses
         Ps = self.slot_matrices(Xa)
         p = self.marker_points(Xa)  # (S, k, 3)
+        k = p.shape[1]
         n = len(Ps) - 1
         Pn = Ps[n]
-        v0 = Pn[:, :3, :3] @ p.transpose(0, 2, 1) + Pn[:, :3, 3:]  # (S, 3, k)
-        v = np.tile(v0, (1, 1, m))  # (S, 3, m·k)
+        h4 = np.empty((S, m, k, 4))
+        h4[..., :3] = (p @ Pn[:, :3, :3].transpose(0, 2, 1) + Pn[:, None, :3, 3])[:, None]
+        h4[..., 3] = 1.0
+        h: Array = h4.reshape(S, m * k, 4)
         kinds = self.chain.joint_kinds
         for i in range(n - 1, -1, -1):
             if kinds[i] == "prismatic":
-                v[:, 2] += self._qk[i]
+                h[:, :, 2] += self._qk[i]
             else:
-                c, s = self._cosk[i], self._sink[i]
-                x = v[:, 0]
-                y = v[:, 1]
-                xn = c * x - s * y
-                v[:, 1] = s * x + c * y
-                v[:, 0] = xn
-            P = Ps[i]
-            v = P[:, :3, :3] @ v + P[:, :3, 3:]
-        return v
+                h.view(np.complex128)[:, :, 0] *= self._ek[i]
+            h = h @ Ps[i].transpose(0, 2, 1)
+        return h
 
     def predict_batch(self, X: Array) -> Array:
         """Marker positions for a swarm: X (S, P) → (S, m, k, 3), measurement frame, m."""
         Xa = np.atleast_2d(np.asarray(X, dtype=float))
         S = Xa.shape[0]
         k = self.chain.marker_p0.shape[0]
-        v = self.predict_T(Xa)
-        return v.reshape(S, 3, self.n_poses, k).transpose(0, 2, 3, 1)
+        h = self.predict_h(Xa)
+        return h[..., :3].reshape(S, self.n_poses, k, 3)
 
     def predict(self, x: Array) -> Array:
         """(m, k, 3) marker positions in the measurement frame for one x (P,), m."""
@@ -354,40 +369,38 @@ class ChainEvaluator:
         tw_rows = (
             dh_row_twists(c.dh_value + Xe[0, c.dh_index], c.dh_modified)
             if c.dh_index.size
-            else None
+            else np.zeros((0, 5, 6))
         )
-        P = self.n_parameters
+        want = {(si, pos): keep for si, pos, keep in self._dynamic}
         slots: list[Array] = []
         frames: list[Array] = []
         tws: list[Array] = []
         counts: list[int] = []
-        for seq in c.slot_blocks:
-            acc = np.eye(4)
-            for kind, bid in seq:
-                if kind == "const":
-                    acc = acc @ c.consts[bid]
-                elif kind == "dh":
-                    assert tw_rows is not None
-                    keep = c.dh_index[bid] < P
-                    if keep.any():
-                        frames.append(acc)
-                        tws.append(tw_rows[bid][keep])
-                        counts.append(int(keep.sum()))
-                    acc = acc @ rows[bid]
-                else:
-                    acc = acc @ ex[bid]
+        for si, seq in enumerate(c.slot_blocks):
+            acc: Array | None = None
+            for pos, (kind, bid) in enumerate(seq):
+                M = c.consts[bid] if kind == "const" else rows[bid] if kind == "dh" else ex[bid]
+                keep = want.get((si, pos))
+                if keep is not None and kind == "dh":
+                    frames.append(np.eye(4) if acc is None else acc)
+                    tws.append(tw_rows[bid][list(keep)])
+                    counts.append(len(keep))
+                acc = M if acc is None else acc @ M
+                if keep is not None and kind == "exp6":
                     frames.append(acc)
                     tws.append(pin.Jexp6(Xe[0, c.ex_index[bid]]).T)  # twists after the block
                     counts.append(6)
+            assert acc is not None
             slots.append(acc)
+        static = tw_rows[self._st_blk, self._st_par]  # (C1, 6)
         if not tws:
-            return slots, np.zeros((0, 6))
-        F = np.repeat(np.stack(frames), counts, axis=0)  # (C, 4, 4)
-        T = np.vstack(tws)  # (C, 6)
+            return slots, static
+        F = np.repeat(np.stack(frames), counts, axis=0)  # (C2, 4, 4)
+        T = np.vstack(tws)  # (C2, 6)
         R = F[:, :3, :3]
         w = np.einsum("cab,cb->ca", R, T[:, 3:])
         v = np.einsum("cab,cb->ca", R, T[:, :3]) + _cross(F[:, :3, 3], w)
-        return slots, np.hstack([v, w])
+        return slots, np.vstack([static, np.hstack([v, w])])
 
     def jacobian(self, x: Array) -> tuple[Array, Array]:
         """d(points)/dx at one x: (J (m, k, 3, P), p (m, k, 3)), measurement frame, SI units."""
@@ -402,9 +415,9 @@ class ChainEvaluator:
         A[0] = np.eye(4)
         cur = np.broadcast_to(slots[0], (m, 4, 4))
         for i in range(n):
-            cur = cur @ self._Jq[i]
-            A[i + 1] = cur
-            cur = cur @ slots[i + 1]
+            np.matmul(cur, self._Jq[i], out=A[i + 1])
+            # pose-independent slot: one GEMM on the stacked rows
+            cur = (A[i + 1].reshape(4 * m, 4) @ slots[i + 1]).reshape(m, 4, 4)
         pm = self.marker_points(xa[None])[0]  # (k, 3)
         R_tool = cur[:, :3, :3]
         p = np.einsum("mab,kb->mka", R_tool, pm) + cur[:, None, :3, 3]  # (m, k, 3)
