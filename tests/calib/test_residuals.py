@@ -76,6 +76,8 @@ CASES = [
     ("std-mixed", "dh", "tracker"),
     ("ur10", "joint-placement", "tracker"),
     ("panda", "joint-placement", "base"),
+    ("std-mixed", "joint-placement", "base"),  # prismatic joint, URDF axes from DH
+    ("abb-irb120", "joint-placement", "tracker"),  # joint axes along x and y
 ]
 
 

@@ -6,15 +6,17 @@ P_n(x) p(x)`` with every slot ``P_i`` a product of blocks (constants, DH rows, `
 
 Swarm evaluation (S particles, m poses, k markers): all DH rows of all particles are built at
 once in closed form, all ``exp6`` twists in one batched exponential, and the marker points are
-propagated from the tool to the measurement frame in an (S, 3, m·k) array: per slot one batched
-3×3 product plus a translation, per joint an elementwise rotation about z with cos/sin of q
-precomputed (or a shift along z). The only Python loops run over the n + 1 slots.
+propagated from the tool to the measurement frame as homogeneous points in an (S, m·k, 4) array:
+per slot one batched 4×4 product, per revolute joint one complex product of (x + iy) with the
+precomputed ``exp(i q)`` (prismatic: a shift along z). The only Python loops run over the n + 1
+slots.
 
 Jacobian (one x, m poses): every parameter is a twist ξ = (v, ω) in the entry frame of its slot
 (unit twists of the DH row factors, pinocchio's right Jacobian ``Jexp6(δ)`` for twists, moved to
-the slot entry frame by the adjoint of the partial slot product). With the slot entry frames
-``(R_i, t_i)`` of every pose (one forward pass), the point velocity in the measurement frame is
-``ω_w × (p − t_i) + R_i v`` with ``ω_w = R_i ω``; marker offsets contribute ``R_tool``.
+the slot entry frame by the adjoint of the partial slot product; DH rows that open their slot
+need no adjoint). With the slot entry frames ``A_i`` of every pose (one forward pass), the world
+twist is ``(v_w, ω_w) = Ad(A_i) ξ`` and the point velocity in the measurement frame is
+``v_w + ω_w × p``; marker offsets contribute ``R_tool``.
 """
 
 from __future__ import annotations
