@@ -158,6 +158,7 @@ def bench_throughput(
 ) -> dict[str, Any]:
     per_client = n_jobs // n_clients
     latencies: list[float] = []
+    server_side: list[float] = []
     submitted: list[str] = []
     final: dict[str, str] = {}
     lock = threading.Lock()
@@ -201,8 +202,10 @@ def bench_throughput(
                     r = c.get(f"/v1/jobs/{job}")
                     dt = (time.perf_counter() - t0) * 1e3
                     status = r.json()["status"]
+                    server = float(r.headers["server-timing"].split("dur=")[1])
                     with lock:
                         latencies.append(dt)
+                        server_side.append(server)
                     if status in TERMINAL:
                         pending.discard(job)
                         with lock:
@@ -236,11 +239,17 @@ def bench_throughput(
         "get_p50_ms": pct(latencies, 50),
         "get_p99_ms": pct(latencies, 99),
         "get_n": len(latencies),
+        "server_p50_ms": pct(server_side, 50),
+        "server_p99_ms": pct(server_side, 99),
         "rss_api_10": rss_after_10.get("api", float("nan")),
         "rss_workers_10": rss_after_10.get("workers", float("nan")),
         "rss_api_all": rss_mib(server_pid),
         "rss_workers_all": sum(rss_mib(p) for p in children(server_pid)),
     }
+
+
+def load_average() -> str:
+    return Path("/proc/loadavg").read_text().split()[0]
 
 
 def main() -> int:
@@ -261,7 +270,10 @@ def main() -> int:
             process.terminate()
             process.wait(timeout=30)
     expected_total = args.latency_runs + 2 + tp["jobs"]
-    print(f"machine: {os.cpu_count()} cores; workers: {args.workers}; SQLite; uvicorn")
+    print(
+        f"machine: {os.cpu_count()} cores, load average {load_average()} at the end; "
+        f"workers: {args.workers}; SQLite; uvicorn"
+    )
     print(
         f"1. 45-pose lm job submit -> succeeded -> URDF, {len(lat)} runs: "
         f"median {statistics.median(lat):.1f} ms, p90 {pct(lat, 90):.1f} ms, "
@@ -271,7 +283,9 @@ def main() -> int:
         f"2. {tp['jobs']} jobs by {args.clients} clients: {tp['succeeded']} succeeded, "
         f"{tp['unique']} unique ids, {tp['stored_total']} stored (expected {expected_total}); "
         f"{tp['jobs_per_s']:.1f} jobs/s over {tp['elapsed_s']:.1f} s; GET /v1/jobs/{{id}} "
-        f"p50 {tp['get_p50_ms']:.1f} ms, p99 {tp['get_p99_ms']:.1f} ms ({tp['get_n']} GETs)"
+        f"p50 {tp['get_p50_ms']:.1f} ms, p99 {tp['get_p99_ms']:.1f} ms as the clients see it; "
+        f"p50 {tp['server_p50_ms']:.1f} ms, p99 {tp['server_p99_ms']:.1f} ms inside the "
+        f"service (Server-Timing); {tp['get_n']} GETs"
     )
     print(
         f"3. RSS after 10 jobs: API {tp['rss_api_10']:.0f} MiB, workers "

@@ -47,6 +47,9 @@ class Settings(BaseSettings):
     max_request_bytes: int = Field(default=16 * 1024 * 1024, ge=1024)
     #: Seconds between the progress/cancel database polls of a running job.
     progress_interval_s: float = Field(default=0.1, gt=0)
+    #: Niceness added to local worker processes, so that the API answers promptly while every
+    #: core is busy with jobs (0 = same priority as the API).
+    worker_nice: int = Field(default=5, ge=0, le=19)
     #: Seconds an idle worker waits before it looks for queued jobs in the database again.
     worker_poll_s: float = Field(default=1.0, gt=0)
     #: Largest number of jobs ``GET /v1/jobs`` returns in one page.

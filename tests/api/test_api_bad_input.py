@@ -408,3 +408,41 @@ def test_idempotent_uploads(
     r = client.post("/v1/robots", json={"name": "sm", "dh": dh_table()})
     assert r.status_code == 200 and r.json()["id"] == robot_id
     assert counts(db) == before
+
+
+def test_urdf_robot_job_keeps_the_urdf_and_has_no_dh_table(service: Any) -> None:
+    """A URDF upload (ur3 with its visuals and inertias) calibrated with joint-placement: the
+    corrected URDF keeps everything but joint origins; the DH table endpoint says why not."""
+    import xml.etree.ElementTree as ET
+
+    from kinecal.calib import robots
+
+    client, _ = service
+    xml = client.get("/v1/robots/ur3/urdf").text
+    r = client.post("/v1/robots", json={"name": "my-ur3", "urdf": xml, "tool_frame": "tool0"})
+    assert r.status_code == 201, r.text
+    robot = r.json()
+    assert robot["source"] == "urdf" and robot["tool_frame"] == "tool0"
+    ur = robots.load("ur3")
+    q = np.degrees(ur.random_configurations(40, np.random.default_rng(8)))
+    p = np.asarray(ur.positions(np.radians(q))) * 1e3
+    r = client.post(f"/v1/robots/{robot['id']}/measurements", json=measurement_body(q, p))
+    assert r.status_code == 201, r.text
+    job = client.post(
+        "/v1/jobs", json={"robot_id": robot["id"], "measurement_id": r.json()["id"], "method": "lm"}
+    ).json()
+    assert job["error_model"] == "joint-placement"
+    deadline = time.monotonic() + 60
+    while job["status"] not in ("succeeded", "failed", "canceled") and time.monotonic() < deadline:
+        time.sleep(0.05)
+        job = client.get(f"/v1/jobs/{job['id']}").json()
+    assert job["status"] == "succeeded", job["error"]
+    corrected = ET.fromstring(client.get(f"/v1/jobs/{job['id']}/urdf").text)
+    original = ET.fromstring(xml)
+    for tag in ("link", "joint", "inertial", "visual", "limit", "mesh"):
+        kept = {ET.tostring(e) for e in original.iter(tag) if tag not in ("link", "joint")}
+        got = {ET.tostring(e) for e in corrected.iter(tag) if tag not in ("link", "joint")}
+        assert kept <= got, tag
+        names = {e.get("name") for e in original.iter(tag)}
+        assert names <= {e.get("name") for e in corrected.iter(tag)}, tag
+    assert_problem(client.get(f"/v1/jobs/{job['id']}/dh"), 404, ["path", "job_id"], "no DH table")

@@ -21,7 +21,7 @@ from .. import __version__
 from ..jobs.runner import JobRunner, create_runner
 from ..settings import Settings
 from ..store import Database
-from .errors import BodySizeLimit, install_error_handlers
+from .errors import BodySizeLimit, ServerTiming, install_error_handlers
 from .routes import health, jobs, measurements, plans, robots
 from .schemas import Problem
 
@@ -123,6 +123,7 @@ def create_app(settings: Settings | None = None, *, runner: JobRunner | None = N
     app.state.runner = runner
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, limit=settings.max_request_bytes)
+    app.add_middleware(ServerTiming)
     for module in (health, robots, plans, measurements, jobs):
         app.include_router(module.router)
     app.openapi = _with_problems(app)  # type: ignore[method-assign]

@@ -57,6 +57,7 @@ class WorkerConfig:
     poll_s: float
     progress_interval_s: float
     log_level: str
+    nice: int = 0
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -95,6 +96,9 @@ class _Control:
 def worker_main(config: WorkerConfig) -> None:
     """Body of one worker process."""
     _die_with_parent(config.parent_pid)
+    if config.nice:
+        with contextlib.suppress(OSError):
+            os.nice(config.nice)
     # Ctrl-C reaches the whole process group: the service shuts the pool down in order.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(
@@ -247,6 +251,7 @@ class LocalRunner:
             poll_s=self.settings.worker_poll_s,
             progress_interval_s=self.settings.progress_interval_s,
             log_level=self.settings.log_level,
+            nice=self.settings.worker_nice,
         )
         env = dict(os.environ)
         for var in _THREAD_VARS:  # one process per core: no oversubscribed BLAS thread pools
