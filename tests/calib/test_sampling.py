@@ -492,3 +492,54 @@ def test_observability_configurations_beat_manipulability(space, paper_plan):
     assert np.max(np.linalg.norm(space.positions(q) - t_obs, axis=1)) <= 1e-6
     with pytest.raises(InvalidInput, match="configuration"):
         PlanOptions(configuration="elbow-up")
+
+
+def test_prismatic_joint_values_use_the_length_unit():
+    from kinecal.calib.dh import DHTable
+    from kinecal.calib.model import RobotModel
+
+    table = DHTable.from_dict(
+        {
+            "name": "rpr",
+            "convention": "standard",
+            "length_unit": "mm",
+            "angle_unit": "deg",
+            "joints": [
+                {
+                    "theta": 0,
+                    "d": 300,
+                    "a": 0,
+                    "alpha": -90,
+                    "type": "revolute",
+                    "lower": -170,
+                    "upper": 170,
+                },
+                {
+                    "theta": 0,
+                    "d": 100,
+                    "a": 0,
+                    "alpha": 90,
+                    "type": "prismatic",
+                    "lower": 0,
+                    "upper": 400,
+                },
+                {
+                    "theta": 0,
+                    "d": 50,
+                    "a": 200,
+                    "alpha": 0,
+                    "type": "revolute",
+                    "lower": -170,
+                    "upper": 170,
+                },
+            ],
+        }
+    )
+    model = RobotModel.from_dh(table)
+    plan = build_plan(model, PlanOptions(strategy="random", points=20, validation=0))
+    q = plan.q("train")
+    row = plan.to_csv("deg", length_unit="mm").splitlines()[1].split(",")
+    assert float(row[1]) == pytest.approx(np.degrees(q[0, 0]))
+    assert float(row[2]) == pytest.approx(q[0, 1] * 1000)  # prismatic: mm, not degrees
+    js = plan.to_json("rad", "m")["poses"][0]["q"]
+    assert js == pytest.approx(q[0].tolist())

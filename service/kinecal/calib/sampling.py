@@ -395,7 +395,8 @@ class PlanOptions:
     - ``validation``: number of validation poses, drawn separately with
       ``validation_strategy`` (``"random"``: uniform in the joint limits, kept to the shell when
       ``shell``; ``"fibonacci"``: Fibonacci points half-way between the layers, on the plan's
-      hemisphere). 0 = none.
+      hemisphere; unreachable ones are reported and not commanded, ``"fail"`` raises).
+      0 = none.
     - ``centre``: hemisphere / shell centre in the base frame — 3 numbers (m), ``"base"``,
       ``"shoulder"`` or ``None`` (automatic: :func:`choose_hemisphere`; the random shell then
       uses ``base``). ``axis``: the hemisphere axis (3 numbers, base frame) or ``None``
