@@ -9,10 +9,13 @@ squares iteration on the 3 × n position Jacobian,
 run for every target and every restart at once (one batch of ``targets × restarts`` rows; no
 Python loop over targets). Joint limits are kept by projection after every step; λ halves after
 a step that lowers the error and grows after one that does not (the step is then rejected).
-Among the restarts that reach the target, the one with the largest manipulability
+Restarts are staged (``first_stage`` seeds for every target, the rest only for targets still
+unsolved) and a row that stalls far from its target stops early. Among the restarts that reach
+the target, the one with the largest manipulability
 ``w = sqrt(det(J Jᵀ))`` (m³ for an all-revolute arm) is kept; a target is *reachable* only if it
 is met within ``tolerance`` (m) and ``w`` is at least the threshold. Every reachable answer is
-checked again with Pinocchio forward kinematics (:meth:`RobotModel.positions`).
+checked again with Pinocchio forward kinematics (:meth:`RobotModel.positions`), and so are the
+other good restarts, kept as alternative solutions (``IKResult.solutions`` / ``solved``).
 
 Kinematics in the loop use :class:`BatchedChain`, a vectorised numpy evaluation of the documented
 chain ``Π_i [T_parent_joint_i · Joint_i(q_i)] · T_last_tool`` (tested against Pinocchio's
