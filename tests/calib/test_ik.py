@@ -192,3 +192,18 @@ def test_explicit_seeds_and_bad_inputs(space):
         IKOptions(restarts=0)
     with pytest.raises(InvalidInput, match="kinematics"):
         IKOptions(kinematics="magic")  # type: ignore[arg-type]
+
+
+def test_alternative_solutions_reach_the_target(space):
+    targets = space.positions(space.random_configurations(6, np.random.default_rng(21)))
+    res = solve_positions(space, targets, options=IKOptions(first_stage=8), seed=3)
+    assert res.solutions is not None and res.solved is not None
+    assert res.solutions.shape == (6, 8, 6) and res.solved.shape == (6, 8)
+    assert res.solved.sum(axis=1).min() >= 2  # several branches per target
+    i, r = np.nonzero(res.solved)
+    q = res.solutions[i, r]
+    assert np.max(np.linalg.norm(space.positions(q) - targets[i], axis=1)) <= 1e-6
+    assert np.all(space.within_limits(q))
+    sub = res.take(np.array([1, 4]))
+    np.testing.assert_array_equal(sub.q, res.q[[1, 4]])
+    assert sub.reasons == (res.reasons[1], res.reasons[4])
