@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -22,7 +24,9 @@ README = HERE / "README.md"
 START, END = "<!-- demo:start -->", "<!-- demo:end -->"
 
 
-def run_once(out: Path) -> tuple[float, str]:
+def run_once(out: Path) -> tuple[float, float, str]:
+    """(wall s, CPU s of the demo process, its stdout)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "kinecal.cli", "demo", "--out", str(out)],
@@ -30,10 +34,13 @@ def run_once(out: Path) -> tuple[float, str]:
         text=True,
         check=True,
     )
-    return time.perf_counter() - t0, proc.stdout
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, proc.stdout
 
 
-def section(walls: list[float], study: dict, cores: int) -> str:
+def section(walls: list[float], cpus: list[float], load: float, study: dict, cores: int) -> str:
     rows = [
         "| method | status | validation mean mm | vs truth mm | time ms |",
         "|---|---|---|---|---|",
@@ -57,7 +64,10 @@ def section(walls: list[float], study: dict, cores: int) -> str:
             "the MLP baseline, figures and the HTML report).",
             "",
             f"Wall time: median {statistics.median(walls):.1f} s over {len(walls)} runs "
-            f"({', '.join(f'{w:.1f}' for w in walls)} s); target ≤ 30 s. Study stages: {stages}.",
+            f"({', '.join(f'{w:.1f}' for w in walls)} s); CPU time median "
+            f"{statistics.median(cpus):.1f} s; 1-min load average {load:.1f} when the runs "
+            f"ended (other work on the machine inflates the wall time). Target ≤ 30 s. Study "
+            f"stages of the last run: {stages}.",
             "",
             *rows,
             END,
@@ -70,17 +80,16 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--write", action="store_true", help="update bench/README.md")
     args = ap.parse_args()
-    import os
-
-    walls = []
+    walls, cpus = [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         for _ in range(args.runs):
-            wall, _text = run_once(out)
+            wall, cpu, _text = run_once(out)
             walls.append(wall)
-            print(f"demo wall time {wall:.2f} s", flush=True)
+            cpus.append(cpu)
+            print(f"demo wall time {wall:.2f} s, CPU {cpu:.2f} s", flush=True)
         study = json.loads((out / "study.json").read_text())
-    text = section(walls, study, os.cpu_count() or 0)
+    text = section(walls, cpus, os.getloadavg()[0], study, os.cpu_count() or 0)
     print(text)
     if args.write:
         old = README.read_text() if README.exists() else "# Benchmarks\n"
