@@ -133,3 +133,28 @@ def test_render_report_rejects_other_objects():
 
     with pytest.raises(TypeError):
         render_report(42)
+
+
+def test_report_from_the_json_of_a_real_result():
+    from kinecal.calib import robots, simulate
+    from kinecal.calib.error_model import ErrorModelOptions
+    from kinecal.calib.identify import solve
+    from kinecal.calib.problem import build_problem
+
+    nominal = robots.load("space-manipulator")
+    rng = np.random.default_rng(4)
+    q = nominal.random_configurations(30, rng)
+    sim = simulate.simulate(simulate.paper_truth(nominal), q, rng=rng, sigma=1e-5, outliers=[3])
+    problem = build_problem(nominal, sim.measurements, error_model=ErrorModelOptions(markers=False))
+    result = solve(problem, "lm", {"loss": "huber"})
+    doc = result.to_json()
+    page = render_report(doc)
+    # the training errors after the solve come from pose_residuals (one panel: after)
+    assert re.findall(r"<figure id='([\w-]+)'", page) == ["fig-errors-train", "fig-convergence"]
+    assert "error after (mm)" in page and "error before (mm)" not in page
+    assert f"<td>{doc['statistics']['train']['after']['mean_mm']:.4f}</td>" in page
+    # the blunder at pose 4 (5 mm) is listed with its error
+    flagged = [o["pose_id"] for o in doc["outliers"]]
+    assert flagged == [sim.measurements.pose_ids[3]]
+    assert f"pose {flagged[0]}, marker marker, error" in page
+    assert "measurement noise σ" in page
