@@ -145,3 +145,11 @@ def job_public(row: JobRow, *, with_result: bool = True) -> JobPublic:
         result=row.result if with_result else None,
         links=job_links(row.id),
     )
+
+
+def job_document(row: JobRow) -> dict[str, Any]:
+    """The JSON of ``JobPublic`` for ``row``, with the (large, already JSON-safe) result inserted
+    as stored rather than re-validated."""
+    document = job_public(row, with_result=False).model_dump(mode="json")
+    document["result"] = row.result
+    return document

@@ -8,6 +8,7 @@ the newest revision with the migrations shipped inside the package (no ``alembic
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -91,6 +92,7 @@ def current_revision(engine: Engine) -> str | None:
         return MigrationContext.configure(connection).get_current_revision()
 
 
+@functools.cache
 def head_revision() -> str | None:
     """The newest revision shipped in the package."""
     from alembic.script import ScriptDirectory

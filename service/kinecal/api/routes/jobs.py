@@ -24,7 +24,7 @@ from ...jobs.pipeline import (
 )
 from ...store import JobRepository, JobRow, MeasurementRepository
 from ...store.repositories import new_id
-from ..convert import job_public, located
+from ..convert import job_document, job_public, located
 from ..deps import DatabaseDep, RunnerDep, SettingsDep
 from ..errors import ApiError, conflict, not_found
 from ..schemas import JobCreate, JobList, JobPublic, JobStatus
@@ -163,9 +163,9 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobPublic, responses={404: {}})
-def get_job(job_id: str, db: DatabaseDep) -> JobPublic:
+def get_job(job_id: str, db: DatabaseDep) -> JSONResponse:
     """Status, progress (phase, iteration, cost), timestamps, error, and the result JSON."""
-    return job_public(_job_or_404(db, job_id))
+    return JSONResponse(job_document(_job_or_404(db, job_id)))
 
 
 @router.post(
