@@ -218,8 +218,13 @@ class Lease:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def acquire(self) -> None:
-        self.client.set(self.key, self.value, px=self.ttl_ms)
+    def acquire(self, *, forget: str | None = None) -> None:
+        """Take the lease (and delete the key ``forget`` in the same round trip)."""
+        pipe = self.client.pipeline(transaction=False)
+        pipe.set(self.key, self.value, px=self.ttl_ms)
+        if forget is not None:
+            pipe.delete(forget)
+        pipe.execute()
 
     def keep_alive(self) -> None:
         """Renew the lease every ``ttl / 3`` from a daemon thread until :meth:`release`."""
@@ -316,14 +321,43 @@ class Fleet:
         """Handle one delivery of ``job_id``; returns what happened (for the worker log)."""
         from .pipeline import run_job
 
-        settings = self.settings
+        worker = attempt_worker_name(task_id)
+        lease = Lease(self.redis, worker, job_id, self.settings.celery_lease_s)
         try:
+            claimed = self._claim(job_id, worker, lease)
+        except Exception as exc:
+            lease.release()
+            log.warning("job %s: could not start (%s); retrying", job_id, exc)
+            raise _TransientError(str(exc)) from exc
+        if isinstance(claimed, str):
+            lease.release()
+            return claimed
+        lease.keep_alive()
+        try:
+            status = run_job(
+                self.db, job_id, claimed, progress_interval_s=self.settings.progress_interval_s
+            )
+        finally:
+            lease.release()
+        return f"attempt {claimed}: {status}"
+
+    def _claim(self, job_id: str, worker: str, lease: Lease) -> int | str:
+        """Claim ``job_id`` for ``worker`` (the attempt number), or say why not (a str).
+
+        The common case (a queued job) costs one transaction; otherwise the row decides: a
+        terminal job is skipped, a job running on a live worker is skipped, a job running on a
+        dead worker is re-queued (or ends ``failed`` / ``canceled``) and claimed again.
+        """
+        lease.acquire(forget=SENT_PREFIX + job_id)  # before the claim: never a claim unleased
+        for _ in range(3):
             with self.db.session() as session:
-                row = JobRepository(session).get(job_id)
+                repo = JobRepository(session)
+                attempt = repo.claim(job_id, worker)
+                if attempt is not None:
+                    return attempt
+                row = repo.get(job_id)
                 status = row.status if row is not None else None
                 holder = row.worker if row is not None else None
-            with contextlib.suppress(Exception):
-                self.redis.delete(SENT_PREFIX + job_id)
             if status is None:
                 log.warning("job %s does not exist; message dropped", job_id)
                 return "unknown"
@@ -334,39 +368,14 @@ class Fleet:
                     return f"skipped (running on {holder})"
                 with self.db.session() as session:
                     outcome = JobRepository(session).requeue_running(
-                        max_attempts=settings.job_max_attempts,
+                        max_attempts=self.settings.job_max_attempts,
                         workers=[holder or ""],
                         reason=f"the worker running the job was lost ({holder})",
                     )
                 log.warning("job %s: worker %s was lost: %s", job_id, holder, outcome)
                 if outcome.get(job_id, "queued") != "queued":
                     return f"recovered ({outcome[job_id]})"
-            worker = attempt_worker_name(task_id)
-            lease = Lease(self.redis, worker, job_id, settings.celery_lease_s)
-            lease.acquire()
-            try:
-                with self.db.session() as session:
-                    attempt = JobRepository(session).claim(job_id, worker)
-            except Exception:
-                lease.release()
-                raise
-        except Exception as exc:
-            log.warning("job %s: could not start (%s); retrying", job_id, exc)
-            raise _TransientError(str(exc)) from exc
-        if attempt is None:
-            lease.release()
-            return "skipped (claimed elsewhere)"
-        lease.keep_alive()
-        try:
-            outcome_status = run_job(
-                self.db,
-                job_id,
-                attempt,
-                progress_interval_s=settings.progress_interval_s,
-            )
-        finally:
-            lease.release()
-        return f"attempt {attempt}: {outcome_status}"
+        return "skipped (claimed elsewhere)"
 
     def hard_time_limit(self, job_id: str, task_id: str) -> None:
         """The pool process running ``task_id`` was killed at the hard limit: end the job."""
@@ -407,16 +416,21 @@ class Fleet:
         limit = float(time_limit_s or self.settings.job_time_limit_s)
         soft, hard = time_limits(limit, self.settings)
         task_id = uuid.uuid4().hex
-        self.app.send_task(
-            TASK_NAME,
-            args=[job_id],
-            task_id=task_id,
-            queue=self.settings.celery_queue,
-            soft_time_limit=soft,
-            time_limit=hard,
-        )
-        with contextlib.suppress(Exception):
-            self.redis.set(SENT_PREFIX + job_id, task_id, ex=SENT_TTL_S)
+        # The marker first: the consumer deletes it, so it must exist before the message does.
+        self.redis.set(SENT_PREFIX + job_id, task_id, ex=SENT_TTL_S)
+        try:
+            self.app.send_task(
+                TASK_NAME,
+                args=[job_id],
+                task_id=task_id,
+                queue=self.settings.celery_queue,
+                soft_time_limit=soft,
+                time_limit=hard,
+            )
+        except Exception:
+            with contextlib.suppress(Exception):
+                self.redis.delete(SENT_PREFIX + job_id)
+            raise
         return task_id
 
     # reaping ----------------------------------------------------------------------------------
