@@ -302,6 +302,13 @@ def run_job(
     except CalibError as exc:
         error = {"code": exc.code, "message": exc.message, "errors": list(exc.errors)}
         return _finish(db, spec, attempt, "failed", error=error)
+    except RobotNotFound:
+        error = {
+            "code": "not-found",
+            "message": f"robot {spec.robot_id!r} does not exist",
+            "errors": [{"loc": ["robot_id"], "msg": "unknown robot"}],
+        }
+        return _finish(db, spec, attempt, "failed", error=error)
     except Exception as exc:
         if type(exc).__name__ in RUNNER_TIME_LIMIT_ERRORS:
             message = f"time limit of {spec.time_limit_s:g} s exceeded ({type(exc).__name__})"
