@@ -8,6 +8,8 @@ from __future__ import annotations
 import os
 import re
 import signal
+import subprocess
+import sys
 import time
 from collections import Counter
 from collections.abc import Iterator
@@ -166,6 +168,15 @@ def test_cancel_and_time_limits_reach_jobs_on_any_worker(
     cluster.start_worker("a")
     cluster.start_worker("b")
     cluster.wait_workers(2)
+    # The workers' health check (compose) sees both.
+    ping = subprocess.run(
+        [str(Path(sys.executable).with_name("kinecal")), "worker", "--ping"],
+        env=cluster.env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ping.returncode == 0 and ping.stdout.count("alive") == 2, ping.stdout + ping.stderr
     measurement_id = cluster.upload_measurements(45, seed=11)
     long_pso = {"iterations": 1_000_000, "particles": 40}
 

@@ -303,3 +303,22 @@ def test_only_one_reaper_runs_at_a_time(env: Env) -> None:
     assert env.row(job_id).status == "running"
     env.redis.delete("kinecal:reaper")
     assert env.fleet.reap() == {job_id: "worker lost -> queued"}
+
+
+def test_celery_soft_time_limit_inside_a_job_ends_it_failed_time_limit(
+    env: Env, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from celery.exceptions import SoftTimeLimitExceeded
+
+    import kinecal.calib.identify as identify
+
+    def stuck_solver(*args: Any, **kwargs: Any) -> Any:
+        raise SoftTimeLimitExceeded()  # what Celery raises in the pool process at the soft limit
+
+    monkeypatch.setattr(identify, "solve", stuck_solver)
+    job_id = env.new_job(time_limit_s=4.0)
+    assert env.fleet.execute(job_id, uuid.uuid4().hex) == "attempt 1: failed"
+    row = env.row(job_id)
+    assert row.status == "failed" and row.error is not None
+    assert row.error["code"] == "time-limit" and "4 s" in row.error["message"]
+    assert row.result is None
