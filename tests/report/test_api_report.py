@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import copy
+import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from kinecal.api.app import create_app
+from kinecal.calib import robots, simulate
+from kinecal.calib.identify import solve
+from kinecal.calib.problem import build_problem
 from kinecal.settings import Settings
 from kinecal.store import JobRepository, JobRow, MeasurementRepository
-from kinecal.store.db import Database
+from kinecal.store.db import Database, json_safe
 from kinecal.store.models import MeasurementRow
 
 
@@ -36,6 +41,27 @@ def _job(job_id: str, status: str, result: dict[str, Any] | None) -> JobRow:
     )  # fmt: skip
 
 
+def _add_real_job(session: Any) -> None:
+    """A job whose inputs are in the store: the report rebuilds its problem."""
+    nominal = robots.load("space-manipulator")
+    rng = np.random.default_rng(5)
+    q = nominal.random_configurations(38, rng)
+    truth = simulate.paper_truth(nominal)
+    train = simulate.simulate_measurements(truth, q[:30], rng=rng, sigma=1e-5)
+    val = simulate.simulate_measurements(truth, q[30:], rng=rng, sigma=1e-5)
+    problem = build_problem(nominal, train, error_model="dh", validation=val)  # as the pipeline
+    doc = json_safe(solve(problem, "lm").to_json())
+    for mid, ms in (("m-train", train), ("m-val", val)):
+        MeasurementRepository(session).add(
+            MeasurementRow(id=mid, robot_id="space-manipulator", sha256=ms.sha256(),
+                           frame="base", n_poses=len(ms.pose_ids), n_markers=1,
+                           data=json_safe(ms.to_dict()), warnings=[])
+        )  # fmt: skip
+    row = _job("j-real", "succeeded", doc)
+    row.measurement_id, row.validation_measurement_id, row.method = "m-train", "m-val", "lm"
+    JobRepository(session).add(row)
+
+
 @pytest.fixture
 def client(tmp_path: Path, result_json: dict[str, Any]) -> Any:
     url = f"sqlite:///{tmp_path / 'kinecal.db'}"
@@ -52,6 +78,7 @@ def client(tmp_path: Path, result_json: dict[str, Any]) -> Any:
             )  # fmt: skip
             JobRepository(s).add(_job("j-done", "succeeded", stored))
             JobRepository(s).add(_job("j-queued", "queued", None))
+            _add_real_job(s)
         db.dispose()
         yield c
 
@@ -74,3 +101,12 @@ def test_report_needs_a_succeeded_job(client: TestClient):
     assert r.status_code == 409
     assert r.headers["content-type"].startswith("application/problem+json")
     assert client.get("/v1/jobs/nope/report").status_code == 404
+
+
+def test_report_of_a_job_rebuilds_its_problem(client: TestClient):
+    page = client.get("/v1/jobs/j-real/report").text
+    ids = re.findall(r"<figure id='([\w-]+)'", page)
+    assert ids == ["fig-errors-train", "fig-errors-validation", "fig-convergence"]
+    assert "error before (mm)" in page  # before/after from the rebuilt problem
+    assert "modified DH" in page and "joint_6" in page  # the robot's DH table
+    assert "30 training poses" in page and "8 validation poses" in page

@@ -158,3 +158,33 @@ def test_report_from_the_json_of_a_real_result():
     assert flagged == [sim.measurements.pose_ids[3]]
     assert f"pose {flagged[0]}, marker marker, error" in page
     assert "measurement noise σ" in page
+
+
+def test_json_result_with_its_problem_reads_the_solution_back():
+    from kinecal.calib import robots, simulate
+    from kinecal.calib.error_model import ErrorModelOptions
+    from kinecal.calib.identify import solve
+    from kinecal.calib.problem import build_problem
+    from kinecal.report.html import x_from_json
+
+    nominal = robots.load("space-manipulator")
+    rng = np.random.default_rng(8)
+    q = nominal.random_configurations(36, rng)
+    truth = simulate.paper_truth(nominal)
+    train = simulate.simulate_measurements(truth, q[:28], rng=rng, sigma=1e-5)
+    val = simulate.simulate_measurements(truth, q[28:], rng=rng, sigma=1e-5)
+    em = ErrorModelOptions(markers=False)
+    problem = build_problem(nominal, train, error_model=em, validation=val)
+    result = solve(problem, "lm")
+    doc = result.to_json()
+    x = x_from_json(problem, doc)
+    assert x is not None
+    np.testing.assert_allclose(x, result.x, rtol=1e-12, atol=1e-15)
+    assert x_from_json(problem, {"parameters": doc["parameters"][:-1]}) is None
+    page = render_report(doc, problem=problem, export_check=False)
+    assert re.findall(r"<figure id='([\w-]+)'", page) == [
+        "fig-errors-train",
+        "fig-errors-validation",
+        "fig-convergence",
+    ]
+    assert "error before (mm)" in page and "modified DH" in page

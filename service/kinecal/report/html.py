@@ -24,7 +24,7 @@ import numpy as np
 from ..calib import export
 from . import figures
 
-__all__ = ["ReportContext", "render_report"]
+__all__ = ["ReportContext", "render_report", "x_from_json"]
 
 _CSP = "default-src 'none'; style-src 'unsafe-inline'; img-src data:"
 
@@ -98,11 +98,13 @@ def render_report(
 
     ``result``: a ``CalibrationResult`` or its JSON (``to_json()``, a mapping). ``problem``: the
     ``CalibrationProblem`` it was solved on (gives per-point errors before/after for the
-    figures, and the measurement layout). ``robot``: the nominal ``RobotModel`` (defaults to
-    ``problem.model`` when there is one). ``plan``: a sampling plan (anything with ``points``
-    (N,3) m and ``layers`` (N,), or a mapping with those keys). ``context``: precomputed extras
-    (:class:`ReportContext`) that override what is derived here. ``export_check``: run the export
-    consistency check (:func:`kinecal.calib.export.check`) on a domain result when no value is
+    figures, the nominal robot and the measurement layout; with a JSON result the solution is
+    read back from its parameter table, :func:`x_from_json`). ``robot``: the nominal
+    ``RobotModel`` (defaults to ``problem.model`` when there is one). ``plan``: a sampling plan
+    (a ``SamplingPlan``, or a mapping with ``points`` (N,3) m and ``layers`` (N,)).
+    ``context``: precomputed extras (:class:`ReportContext`) that override what is derived
+    here. ``export_check``: run the export consistency check (reload the corrected URDF) on a
+    domain result when no value is
     given. Returns the page (UTF-8 text).
     """
     data = _result_json(result)
@@ -154,6 +156,8 @@ def _derive_context(
     errors: dict[str, tuple[Any, Any]] = {}
     pose_ids: dict[str, Sequence[str]] = {}
     x = getattr(result, "x", None)
+    if x is None and problem is not None and isinstance(result, Mapping):
+        x = x_from_json(problem, data)
     if problem is not None and x is not None:
         x0 = np.asarray(problem.x0, dtype=float)
         xs = np.asarray(x, dtype=float)
@@ -205,6 +209,25 @@ def _derive_context(
         export_tolerance_m=check_tol,
         export_error=check_err,
     )
+
+
+def x_from_json(problem: Any, data: Mapping[str, Any]) -> np.ndarray | None:
+    """The solution in the problem's delta coordinates (P,) SI, from the ``delta`` column of a
+    result JSON's parameter table (mm / deg, the ``unit`` of each row); None when the table does
+    not name every parameter of ``problem``."""
+    rows = {p.get("name"): p for p in data.get("parameters") or [] if isinstance(p, Mapping)}
+    names = list(problem.names)
+    if not names or any(n not in rows for n in names):
+        return None
+    x = np.array(problem.x0, dtype=float)
+    factor = {"mm": 1e-3, "m": 1.0, "deg": math.pi / 180.0, "rad": 1.0}
+    for i, name in enumerate(names):
+        row = rows[name]
+        delta = row.get("delta")
+        if delta is None:
+            continue
+        x[i] = float(delta) * factor.get(str(row.get("unit")), 1.0)
+    return x
 
 
 def _point_errors(problem: Any, x: np.ndarray, ms: Any) -> np.ndarray:

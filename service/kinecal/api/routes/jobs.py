@@ -18,6 +18,7 @@ from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobo
 from ...jobs.pipeline import (
     JobSpec,
     RobotNotFound,
+    build,
     default_error_model,
     load_robot,
     validate,
@@ -246,8 +247,25 @@ def get_job_report(job_id: str, db: DatabaseDep) -> HTMLResponse:
     from ...report import ReportContext, render_report
 
     row = _succeeded(db, job_id)
+    spec = JobSpec(
+        job_id=row.id,
+        robot_id=row.robot_id,
+        measurement_id=row.measurement_id,
+        validation_measurement_id=row.validation_measurement_id,
+        method=row.method,
+        error_model=row.error_model,
+        options=dict(row.options or {}),
+        seed=row.seed,
+        time_limit_s=row.time_limit_s,
+    )
+    try:  # the job's inputs give the robot and the per-point errors before/after
+        with db.session() as session:
+            problem = build(session, spec)
+    except (CalibError, RobotNotFound):
+        problem = None  # inputs no longer loadable: the report of the stored result alone
     context = ReportContext(
         title=f"Calibration report — job {job_id}",
-        robot={"name": row.robot_id},
+        robot={"name": row.robot_id} if problem is None else None,
     )
-    return HTMLResponse(render_report(row.result or {}, context=context))
+    page = render_report(row.result or {}, problem=problem, context=context, export_check=False)
+    return HTMLResponse(page)
