@@ -127,10 +127,12 @@ class CalibrationResult:
 
     ``x (P,)`` final delta coordinates; ``parameters`` per parameter; ``covariance (p, p)`` of
     the free parameters (SI, in the order of ``free_names``); ``sigma`` the per-residual noise
-    (m) given or estimated, ``sigma_source`` ``"given"`` or ``"estimated"``; ``outliers (m, k)``
-    flags per training (pose, marker); ``history`` (phase, iteration, cost); ``cost_before`` /
-    ``cost_after`` the objective (module :mod:`kinecal.calib.identify.base`); ``timing_s`` wall
-    time of solve + result, ``solve_s`` of the solver alone.
+    (m) given or estimated, ``sigma_source`` ``"given"`` or ``"estimated"``; ``residuals
+    (m, k, 3)`` predicted − measured on the training poses after the solve (m, NaN unseen),
+    ``outliers (m, k)`` flags per training (pose, marker), ``pose_residuals`` both per pose;
+    ``history`` (phase, iteration, cost); ``cost_before`` / ``cost_after`` the objective
+    (module :mod:`kinecal.calib.identify.base`); ``timing_s`` wall time of solve + result,
+    ``solve_s`` of the solver alone.
     """
 
     method: str
@@ -143,7 +145,8 @@ class CalibrationResult:
     sigma: float | None
     sigma_source: str
     statistics: Statistics
-    pose_residuals: tuple[PoseResidual, ...]
+    pose_ids: tuple[str, ...]
+    residuals: FloatArray
     outliers: NDArray[np.bool_]
     markers: tuple[str, ...]
     identifiability: IdentifiabilityLike
@@ -156,6 +159,16 @@ class CalibrationResult:
     timing_s: float
     solve_s: float
     problem: Problem = field(repr=False)
+
+    @property
+    def pose_residuals(self) -> tuple[PoseResidual, ...]:
+        """Per training pose: residuals (k, 3), their norms and outlier flags (built on demand
+        from :attr:`residuals` (m, k, 3) and :attr:`outliers` (m, k))."""
+        norms = error_norms(self.residuals)
+        return tuple(
+            PoseResidual(pid, self.residuals[j], norms[j], self.outliers[j])
+            for j, pid in enumerate(self.pose_ids)
+        )
 
     @property
     def converged(self) -> bool:
@@ -185,13 +198,14 @@ class CalibrationResult:
     def to_json(self) -> dict[str, Any]:
         """JSON-safe dict (issue 3 item 5): lengths mm, angles deg, units explicit."""
         ident = self.identifiability
+        poses = self.pose_residuals
         outliers = [
             {
                 "pose_id": pr.pose_id,
                 "marker": self.markers[j],
                 "error_mm": _num(float(pr.errors[j]), 1e3),
             }
-            for pr in self.pose_residuals
+            for pr in poses
             for j in np.flatnonzero(pr.outlier)
         ]
         return {
@@ -214,7 +228,7 @@ class CalibrationResult:
                 "sigma_mm": _num(self.sigma, 1e3) if self.sigma is not None else None,
                 "source": self.sigma_source,
             },
-            "pose_residuals": [pr.to_json() for pr in self.pose_residuals],
+            "pose_residuals": [pr.to_json() for pr in poses],
             "outliers": outliers,
             "history": [
                 {"phase": ph, "iteration": it, "cost": _num(c)} for ph, it, c in self.history
@@ -339,10 +353,8 @@ def build_result(
     flags = outlier_flags(problem, x, outlier_k, residuals=r_x)
     flags.flags.writeable = False
     pts = np.asarray(ms.points)
-    norms = error_norms(res)
-    poses = tuple(
-        PoseResidual(pid, res[j], norms[j], flags[j]) for j, pid in enumerate(ms.pose_ids)
-    )
+    res = np.array(res, dtype=float)
+    res.flags.writeable = False
     weighted = ms.sigma is not None
     n_poses = max(1, pts.shape[0])
     w = np.asarray(problem.weights, dtype=float)
@@ -363,7 +375,8 @@ def build_result(
         sigma=sigma,
         sigma_source=source,
         statistics=stats,
-        pose_residuals=poses,
+        pose_ids=tuple(ms.pose_ids),
+        residuals=res,
         outliers=flags,
         markers=tuple(ms.markers),
         identifiability=problem.identifiability,
