@@ -287,3 +287,17 @@ def test_front_door_rejects_non_problem_and_bad_seed():
         solve(make_problem(), "pso", seed=-1)
     with pytest.raises(InvalidInput, match="seed"):
         options_from_dict("pso-lm", {"seed": -3})
+
+
+def test_delta_stops_pso_phase_early_and_lm_at_the_error_target():
+    p = make_problem(seed=13)
+    delta = 2e-4  # 0.2 mm RMS error target, transition λ = 5 -> PSO stops at 1 mm
+    r = solve(p, "pso-lm", {"delta": delta, "transition": 5.0})
+    phases = [h[0] for h in r.history]
+    assert phases.count("pso") < 40  # stopped before K_PSO
+    assert r.status == "converged" and "delta" in r.message
+    view = FreeView(p)
+    rms = view.rms_error(r.x[view.index])
+    assert rms <= delta
+    r2 = solve(p, "lm", {"delta": delta})
+    assert r2.status == "converged" and "delta" in r2.message
