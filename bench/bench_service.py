@@ -1,13 +1,14 @@
 """Service benchmark against a real server process (embedded default: SQLite, local workers).
 
     .venv/bin/python bench/bench_service.py [--workers N] [--latency-runs 30] [--jobs 200]
-                                            [--clients 20]
+                                            [--clients 20] [--poll-s 0.1]
 
 1. 45-pose ``lm`` job, submit → ``succeeded`` → URDF downloaded: median and p90 (ms), one
    client, sequential (target: median ≤ 150 ms).
 2. ``--jobs`` jobs (45-pose ``lm``) submitted by ``--clients`` concurrent clients that poll
-   their jobs: every job must end ``succeeded``, none lost or duplicated; jobs/s and p50/p99 of
-   ``GET /v1/jobs/{id}`` while the workers are busy (target p99 ≤ 50 ms).
+   their pending jobs (one round every ``--poll-s``): every job must end ``succeeded``, none
+   lost or duplicated; jobs/s and p50/p99 of ``GET /v1/jobs/{id}`` while the workers are busy,
+   as the clients see it and inside the service (``Server-Timing``) (target p99 ≤ 50 ms).
 3. RSS of the service process (and of its workers) after the first 10 of those jobs and after
    all of them (target: within 20 %).
 """
@@ -154,7 +155,7 @@ def bench_latency(client: httpx.Client, robot: str, ms: str, runs: int) -> list[
 
 
 def bench_throughput(
-    url: str, robot: str, ms: str, n_jobs: int, n_clients: int, server_pid: int
+    url: str, robot: str, ms: str, n_jobs: int, n_clients: int, server_pid: int, poll_s: float
 ) -> dict[str, Any]:
     per_client = n_jobs // n_clients
     latencies: list[float] = []
@@ -210,7 +211,7 @@ def bench_throughput(
                         pending.discard(job)
                         with lock:
                             final[job] = status
-                time.sleep(0.02)
+                time.sleep(poll_s)
 
     with httpx.Client(base_url=url, timeout=30) as c:
         baseline = c.get(
@@ -239,6 +240,7 @@ def bench_throughput(
         "get_p50_ms": pct(latencies, 50),
         "get_p99_ms": pct(latencies, 99),
         "get_n": len(latencies),
+        "get_rate": len(latencies) / elapsed,
         "server_p50_ms": pct(server_side, 50),
         "server_p99_ms": pct(server_side, 99),
         "rss_api_10": rss_after_10.get("api", float("nan")),
@@ -258,6 +260,9 @@ def main() -> int:
     parser.add_argument("--latency-runs", type=int, default=30)
     parser.add_argument("--jobs", type=int, default=200)
     parser.add_argument("--clients", type=int, default=20)
+    parser.add_argument(
+        "--poll-s", type=float, default=0.1, help="pause of a client between polling rounds"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         process, url = start_server(Path(tmp), args.workers)
@@ -265,7 +270,7 @@ def main() -> int:
             with httpx.Client(base_url=url, timeout=30) as client:
                 robot, ms = setup(client)
                 lat = bench_latency(client, robot, ms, args.latency_runs)
-            tp = bench_throughput(url, robot, ms, args.jobs, args.clients, process.pid)
+            tp = bench_throughput(url, robot, ms, args.jobs, args.clients, process.pid, args.poll_s)
         finally:
             process.terminate()
             process.wait(timeout=30)
@@ -285,7 +290,8 @@ def main() -> int:
         f"{tp['jobs_per_s']:.1f} jobs/s over {tp['elapsed_s']:.1f} s; GET /v1/jobs/{{id}} "
         f"p50 {tp['get_p50_ms']:.1f} ms, p99 {tp['get_p99_ms']:.1f} ms as the clients see it; "
         f"p50 {tp['server_p50_ms']:.1f} ms, p99 {tp['server_p99_ms']:.1f} ms inside the "
-        f"service (Server-Timing); {tp['get_n']} GETs"
+        f"service (Server-Timing); {tp['get_n']} GETs ({tp['get_rate']:.0f}/s, each client "
+        f"polling its pending jobs every {args.poll_s:g} s)"
     )
     print(
         f"3. RSS after 10 jobs: API {tp['rss_api_10']:.0f} MiB, workers "
