@@ -400,13 +400,14 @@ def explanation(study: StudyResult) -> list[str]:
     if floor:
         r0 = floor[0]
         vt = r0.validation_truth
+        versus = _versus_floor(vt.rms if vt else None, r0.predicted_validation_rms)
         summ = study.plan.summary
         text = (
             f"Noise floor of this plan: the parameter covariance σ²(JᵀJ)⁻¹ predicts an RMS "
             f"error of {_mm(r0.predicted_validation_rms)} mm on the validation poses even for "
             f"a perfect identification; {r0.method} has {_mm(vt.rms if vt else None)} mm RMS "
-            "against the truth, at that floor: what remains is the measurement noise "
-            "propagated through this set of poses, not a solver shortfall."
+            f"against the truth, {versus}: what remains is the measurement noise propagated "
+            "through this set of poses, not a solver shortfall."
         )
         failed = any("NO" in c for c in noise_level_checks(study))
         if failed and o.strategy == "fibonacci" and summ.hemisphere is not None:
@@ -451,6 +452,17 @@ def explanation(study: StudyResult) -> list[str]:
             "methods slower, > 38 s, and less accurate)."
         )
     return paras
+
+
+def _versus_floor(rms: float | None, floor: float | None) -> str:
+    if rms is None or floor is None or floor <= 0:
+        return "against an unknown floor"
+    ratio = rms / floor
+    if ratio < 0.8:
+        return f"below that floor ({ratio:.2f}×, a favourable noise draw)"
+    if ratio <= 1.5:
+        return f"at that floor ({ratio:.2f}×)"
+    return f"above that floor ({ratio:.2f}×)"
 
 
 def _wrap(text: str, width: int = 96) -> str:
