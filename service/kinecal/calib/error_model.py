@@ -194,28 +194,43 @@ def _axis_alignment(axis: Array) -> Array:
 
 
 def exp6_batch(delta: Array) -> Array:
-    """SE(3) exponential of twists ``delta`` (S, 6) = (v, ω) → (S, 4, 4); equals ``pin.exp6``."""
+    """SE(3) exponential of twists ``delta`` (S, 6) = (v, ω) → (S, 4, 4); equals ``pin.exp6``.
+
+    With θ = |ω|, A = sin θ/θ, B = (1 − cos θ)/θ², C = (θ − sin θ)/θ³ (series near 0) and
+    [ω]² = ωωᵀ − θ² I: ``R = (1 − Bθ²) I + A [ω]x + B ωωᵀ``,
+    ``t = (1 − Cθ²) v + B ω × v + C ω (ω·v)``, elementwise.
+    """
     d = np.asarray(delta, dtype=float)
-    v, w = d[:, :3], d[:, 3:]
-    th2 = np.einsum("si,si->s", w, w)
-    th = np.sqrt(th2)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    A = np.where(small, 1 - th2 / 6 + th2 * th2 / 120, np.sin(ths) / ths)
-    B = np.where(small, 0.5 - th2 / 24 + th2 * th2 / 720, (1 - np.cos(ths)) / (ths * ths))
-    C = np.where(small, 1 / 6 - th2 / 120 + th2 * th2 / 5040, (ths - np.sin(ths)) / ths**3)
-    S = d.shape[0]
-    W = np.zeros((S, 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    W2 = W @ W
-    eye = np.eye(3)[None]
-    out = np.zeros((S, 4, 4))
-    out[:, :3, :3] = eye + A[:, None, None] * W + B[:, None, None] * W2
-    V = eye + B[:, None, None] * W + C[:, None, None] * W2
-    out[:, :3, 3] = np.einsum("sij,sj->si", V, v)
-    out[:, 3, 3] = 1.0
-    return out
+    vx, vy, vz, wx, wy, wz = np.ascontiguousarray(d.T)  # contiguous component rows
+    th2 = wx * wx + wy * wy + wz * wz
+    small = th2 < 1e-8
+    th = np.sqrt(np.where(small, 1.0, th2))
+    sn, cs = np.sin(th), np.cos(th)
+    t4 = th2 * th2
+    A = np.where(small, 1 - th2 / 6 + t4 / 120, sn / th)
+    B = np.where(small, 0.5 - th2 / 24 + t4 / 720, (1 - cs) / (th * th))
+    C = np.where(small, 1 / 6 - th2 / 120 + t4 / 5040, (th - sn) / (th * th * th))
+    out = np.zeros((4, 4, d.shape[0]))  # component-major, transposed at the end
+    diag = 1 - B * th2
+    Bx, By, Bz = B * wx, B * wy, B * wz
+    Ax, Ay, Az = A * wx, A * wy, A * wz
+    out[0, 0] = diag + Bx * wx
+    out[1, 1] = diag + By * wy
+    out[2, 2] = diag + Bz * wz
+    bxy, bxz, byz = Bx * wy, Bx * wz, By * wz
+    out[0, 1] = bxy - Az
+    out[1, 0] = bxy + Az
+    out[0, 2] = bxz + Ay
+    out[2, 0] = bxz - Ay
+    out[1, 2] = byz - Ax
+    out[2, 1] = byz + Ax
+    wv = C * (wx * vx + wy * vy + wz * vz)
+    dv = 1 - C * th2
+    out[0, 3] = dv * vx + B * (wy * vz - wz * vy) + wv * wx
+    out[1, 3] = dv * vy + B * (wz * vx - wx * vz) + wv * wy
+    out[2, 3] = dv * vz + B * (wx * vy - wy * vx) + wv * wz
+    out[3, 3] = 1.0
+    return np.ascontiguousarray(out.transpose(2, 0, 1))
 
 
 def _matches(name: str, group: str, patterns: Sequence[str]) -> bool:

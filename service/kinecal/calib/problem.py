@@ -275,7 +275,9 @@ class CalibrationProblem:
         """(R,) residuals model − measured (m) for seen (pose, marker, axis), then ridge rows.
         ``weighted=True`` multiplies by :attr:`weights`."""
         xa = self._check_x(x)
-        r = (self._ev.predict(xa) - self._meas0).reshape(-1)[self._rows]
+        r = (self._ev.predict(xa) - self._meas0).reshape(-1)
+        if self._rows.size != r.size:
+            r = r[self._rows]
         if weighted:
             r = r * self.weights[: r.size]
         if self._ridge_idx.size:
@@ -288,7 +290,9 @@ class CalibrationProblem:
         """(R, P) analytic d residuals / dx (m per SI unit), all P columns."""
         xa = self._check_x(x)
         Jp, _ = self._ev.jacobian(xa)
-        J = Jp.reshape(-1, self.n_parameters)[self._rows]
+        J = Jp.reshape(-1, self.n_parameters)
+        if self._rows.size != J.shape[0]:
+            J = J[self._rows]
         if weighted:
             J = J * self.weights[: J.shape[0], None]
         if self._ridge_idx.size:
@@ -301,7 +305,9 @@ class CalibrationProblem:
         """(S, R) residuals for a swarm X (S, P), vectorised over particles and poses."""
         Xa = self._check_X(X)
         S = Xa.shape[0]
-        r = (self._ev.predict_h(Xa)[..., :3] - self._measM).reshape(S, -1)[:, self._rows]
+        r = (self._ev.predict_h(Xa)[..., :3] - self._measM).reshape(S, -1)
+        if self._rows.size != r.shape[1]:
+            r = r[:, self._rows]
         if weighted:
             r = r * self.weights[None, : r.shape[1]]
         if self._ridge_idx.size:

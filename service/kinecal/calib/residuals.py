@@ -21,6 +21,7 @@ twist is ``(v_w, ω_w) = Ad(A_i) ξ`` and the point velocity in the measurement 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,8 @@ from .error_model import Chain, exp6_batch
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
 
 
 # --------------------------------------------------------------------------- compiled chain
@@ -162,6 +165,54 @@ def dh_row_twists(v: Array, modified: bool) -> Array:
     return tw
 
 
+def dh_single(V: list[list[float]], modified: bool) -> tuple[Array, Array]:
+    """Rows and unit twists for one parameter vector: V (E, 5) as lists → ((E, 4, 4), (E, 5, 6)).
+
+    Plain float arithmetic (a handful of rows: cheaper than array calls); the same formulas as
+    :func:`dh_rows` and :func:`dh_row_twists`, checked against them in the tests.
+    """
+    cos, sin = math.cos, math.sin
+    rows: list[list[float]] = []
+    tws: list[list[float]] = []
+    for th, d, a, al, be in V:
+        ct, st, ca, sa, cb, sb = cos(th), sin(th), cos(al), sin(al), cos(be), sin(be)
+        if modified:
+            sasb, casb = sa * sb, ca * sb
+            wy, wz = -sa * cb, ca * cb
+            rows.append([
+                cb * ct, -cb * st, sb, a + d * sb,
+                ca * st + sasb * ct, ca * ct - sasb * st, wy, d * wy,
+                sa * st - casb * ct, sa * ct + casb * st, wz, d * wz,
+                0.0, 0.0, 0.0, 1.0,
+            ])  # fmt: skip
+            tws.append([
+                0.0, -a * wz, a * wy, sb, wy, wz,  # theta
+                sb, wy, wz, 0.0, 0.0, 0.0,  # d
+                1.0, 0.0, 0.0, 0.0, 0.0, 0.0,  # a
+                0.0, 0.0, 0.0, 1.0, 0.0, 0.0,  # alpha
+                0.0, -a * sa, a * ca, 0.0, ca, sa,  # beta
+            ])  # fmt: skip
+        else:
+            sasb, sacb = sa * sb, sa * cb
+            wx, wy = -st * ca, ct * ca
+            ox, oy = a * ct, a * st
+            rows.append([
+                ct * cb - st * sasb, -st * ca, ct * sb + st * sacb, ox,
+                st * cb + ct * sasb, ct * ca, st * sb - ct * sacb, oy,
+                -ca * sb, sa, ca * cb, d,
+                0.0, 0.0, 0.0, 1.0,
+            ])  # fmt: skip
+            tws.append([
+                0.0, 0.0, 0.0, 0.0, 0.0, 1.0,  # theta
+                0.0, 0.0, 1.0, 0.0, 0.0, 0.0,  # d
+                ct, st, 0.0, 0.0, 0.0, 0.0,  # a
+                -d * st, d * ct, 0.0, ct, st, 0.0,  # alpha
+                oy * sa - d * wy, d * wx - ox * sa, ox * wy - oy * wx, wx, wy, sa,  # beta
+            ])  # fmt: skip
+    E = len(V)
+    return np.array(rows).reshape(E, 4, 4), np.array(tws).reshape(E, 5, 6)
+
+
 def _cross(a: Array, b: Array) -> Array:
     """Row-wise cross product of (..., 3) arrays (cheaper than ``np.cross`` on small arrays)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -195,7 +246,7 @@ class ChainEvaluator:
     _c: _Compiled
     _qk: Array  # (n, m·k)
     _ek: NDArray[np.complex128]  # (n, m·k) exp(i q) repeated per marker
-    _Jq: Array  # (n, m, 4, 4) joint motions
+    _emq: NDArray[np.complex128]  # (n, m, 1) exp(-i q)
     _col_slot: IntArray  # (C,) slot of each geometric Jacobian column
     _col_param: IntArray  # (C,) parameter index of each column
     _col_pos: IntArray  # (C,) position of the column within its slot
@@ -203,23 +254,17 @@ class ChainEvaluator:
     _st_blk: IntArray  # (C1,) DH block of each slot-opening column
     _st_par: IntArray  # (C1,) its (θ, d, a, α, β) position
     _dynamic: tuple[tuple[int, int, tuple[int, ...]], ...]  # other parametrised blocks
+    _want: dict[tuple[int, int], tuple[int, ...]]  # (slot, position) -> param positions
+    _marker_cols: tuple[tuple[int, int, int], ...]  # (marker, axis, parameter index)
 
     @classmethod
     def create(cls, chain: Chain, q: Array, n_parameters: int) -> ChainEvaluator:
         qa = np.ascontiguousarray(q, dtype=float)
-        m, n = qa.shape
         k = chain.marker_p0.shape[0]
         comp = compile_chain(chain, n_parameters)
         qk = np.repeat(qa.T, k, axis=1)
         ek = np.exp(1j * qk)
-        Jq = np.zeros((n, m, 4, 4))
-        Jq[:, :, range(4), range(4)] = 1.0
-        for i, kind in enumerate(chain.joint_kinds):
-            if kind == "prismatic":
-                Jq[i, :, 2, 3] = qa[:, i]
-            else:
-                c, s = np.cos(qa[:, i]), np.sin(qa[:, i])
-                Jq[i, :, 0, 0], Jq[i, :, 0, 1], Jq[i, :, 1, 0], Jq[i, :, 1, 1] = c, -s, s, c
+        emq = np.exp(-1j * qa.T)[:, :, None]  # (n, m, 1)
         # Jacobian columns: first the DH rows that open their slot (their twists are already in
         # the slot entry frame: one gather), then every other parametrised block (its twists are
         # moved to the slot entry frame by the adjoint of the partial slot product at run time)
@@ -246,7 +291,7 @@ class ChainEvaluator:
             col_slot += [si] * len(keep)
             idx = comp.dh_index[bid] if kind == "dh" else comp.ex_index[bid]
             col_param += [int(idx[j]) for j in keep]
-        arrays = (qa, qk, ek, Jq)
+        arrays = (qa, qk, ek, emq)
         for arr in arrays:
             arr.flags.writeable = False
         cs = np.array(col_slot, dtype=np.int64)
@@ -261,7 +306,7 @@ class ChainEvaluator:
             comp,
             qk,
             ek,
-            Jq,
+            emq,
             cs,
             np.array(col_param, dtype=np.int64),
             pos,
@@ -269,6 +314,13 @@ class ChainEvaluator:
             np.array(st_blk, dtype=np.int64),
             np.array(st_par, dtype=np.int64),
             tuple(dynamic),
+            {(si, pos): keep for si, pos, keep in dynamic},
+            tuple(
+                (jm, a, int(chain.marker_index[jm, a]))
+                for jm in range(k)
+                for a in range(3)
+                if chain.marker_index[jm, a] >= 0
+            ),
         )
 
     @property
@@ -293,7 +345,8 @@ class ChainEvaluator:
         return rows, ex
 
     def slot_matrices(self, X: Array) -> list[Array]:
-        """Slot transforms ``P_i`` for a swarm X (S, P) → n+1 arrays (S, 4, 4)."""
+        """Slot transforms ``P_i`` for a swarm X (S, P) → n+1 arrays (S, 4, 4), or (1, 4, 4)
+        for a slot without parameters (broadcasts)."""
         S = X.shape[0]
         Xe = np.concatenate([X, np.zeros((S, 1))], axis=1)
         rows, ex = self._blocks(Xe)
@@ -310,13 +363,13 @@ class ChainEvaluator:
                 )
                 acc = M if acc is None else acc @ M
             assert acc is not None
-            out.append(np.broadcast_to(acc, (S, 4, 4)) if acc.ndim == 2 else acc)
+            out.append(acc[None] if acc.ndim == 2 else acc)  # (1, 4, 4) broadcasts
         return out
 
     def marker_points(self, X: Array) -> Array:
         """(S, k, 3) marker offsets in the tool frame for a swarm X (S, P), m."""
         S = X.shape[0]
-        p = np.broadcast_to(self.chain.marker_p0, (S, *self.chain.marker_p0.shape)).copy()
+        p = np.repeat(self.chain.marker_p0[None], S, axis=0)
         mi = self.chain.marker_index
         sel = mi >= 0
         if sel.any():
@@ -365,15 +418,15 @@ class ChainEvaluator:
         """Slot matrices (n+1 × (4,4)) and the (C, 6) twists of the geometric columns in their
         slot entry frames (column order ``_col_param``)."""
         c = self._c
-        Xe = np.concatenate([np.asarray(x, dtype=float), [0.0]])[None]
-        rows, ex = self._blocks(Xe)
-        rows, ex = rows[0], ex[0]
-        tw_rows = (
-            dh_row_twists(c.dh_value + Xe[0, c.dh_index], c.dh_modified)
-            if c.dh_index.size
-            else np.zeros((0, 5, 6))
-        )
-        want = {(si, pos): keep for si, pos, keep in self._dynamic}
+        Xe = np.zeros(self.n_parameters + 1)
+        Xe[:-1] = x
+        if c.dh_index.size:
+            rows, tw_rows = dh_single((c.dh_value + Xe[c.dh_index]).tolist(), c.dh_modified)
+        else:
+            rows, tw_rows = np.zeros((0, 4, 4)), np.zeros((0, 5, 6))
+        deltas = [Xe[idx] for idx in c.ex_index]
+        ex = [pin.exp6(dl).homogeneous for dl in deltas]
+        want = self._want
         slots: list[Array] = []
         frames: list[Array] = []
         tws: list[Array] = []
@@ -384,13 +437,13 @@ class ChainEvaluator:
                 M = c.consts[bid] if kind == "const" else rows[bid] if kind == "dh" else ex[bid]
                 keep = want.get((si, pos))
                 if keep is not None and kind == "dh":
-                    frames.append(np.eye(4) if acc is None else acc)
+                    frames.append(_EYE4 if acc is None else acc)
                     tws.append(tw_rows[bid][list(keep)])
                     counts.append(len(keep))
                 acc = M if acc is None else acc @ M
                 if keep is not None and kind == "exp6":
                     frames.append(acc)
-                    tws.append(pin.Jexp6(Xe[0, c.ex_index[bid]]).T)  # twists after the block
+                    tws.append(pin.Jexp6(deltas[bid]).T)  # twists in the frame after the block
                     counts.append(6)
             assert acc is not None
             slots.append(acc)
@@ -412,36 +465,46 @@ class ChainEvaluator:
         m = self.n_poses
         P = self.n_parameters
         k = self.chain.marker_p0.shape[0]
-        # forward: entry frame of every slot, every pose
-        A = np.empty((n + 1, m, 4, 4))
-        A[0] = np.eye(4)
-        cur = np.broadcast_to(slots[0], (m, 4, 4))
+        # forward: entry frame A_i of every slot, every pose: A_{i+1} = A_i · P_i · J_i(q_i).
+        # A · Rz(q) mixes columns 0 and 1: (col0 + i col1) · exp(-iq), one complex product on
+        # the row-major (…, 4, 2) complex view; the slot product is one GEMM on stacked rows.
+        A = np.empty((n + 1, m, 3, 4))  # rows 0..2 of the homogeneous entry frames
+        A[0] = _EYE4[:3]
+        A[1] = slots[0][:3]
+        A2 = A.reshape(n + 1, 3 * m, 4)
+        Ac = A.view(np.complex128)[..., 0]  # (n+1, m, 3): col0 + i col1
+        kinds = self.chain.joint_kinds
         for i in range(n):
-            np.matmul(cur, self._Jq[i], out=A[i + 1])
-            # pose-independent slot: one GEMM on the stacked rows
-            cur = (A[i + 1].reshape(4 * m, 4) @ slots[i + 1]).reshape(m, 4, 4)
-        pm = self.marker_points(xa[None])[0]  # (k, 3)
-        R_tool = cur[:, :3, :3]
-        p = np.einsum("mab,kb->mka", R_tool, pm) + cur[:, None, :3, 3]  # (m, k, 3)
+            if i:
+                np.matmul(A2[i], slots[i], out=A2[i + 1])
+            if kinds[i] == "prismatic":
+                A[i + 1, :, :, 3] += self.q[:, i, None] * A[i + 1, :, :, 2]
+            else:
+                Ac[i + 1] *= self._emq[i]
+        T_tool = (A2[n] @ slots[n]).reshape(m, 3, 4)
+        ph = np.ones((4, k))
+        ph[:3] = self.marker_points(xa[None])[0].T
+        p = (T_tool.reshape(3 * m, 4) @ ph).reshape(m, 3, k).transpose(0, 2, 1)  # (m, k, 3)
+        R_tool = T_tool[:, :, :3]
         J = np.zeros((m, k, 3, P))
         if tw.shape[0]:
-            # world twists Ad(A_i) ξ of every column, with 6×6 adjoints per slot and pose
-            R = A[..., :3, :3]
-            Ad = np.zeros((n + 1, m, 6, 6))
-            Ad[..., :3, :3] = R
-            Ad[..., 3:, 3:] = R
-            Ad[..., :3, 3:] = _skew(A[..., :3, 3]) @ R
-            Xi = np.zeros((n + 1, 6, self._cmax))
-            Xi[self._col_slot, :, self._col_pos] = tw
-            W = Ad @ Xi[:, None]  # (n+1, m, 6, cmax)
-            Wc = W[self._col_slot, :, :, self._col_pos]  # (C, m, 6)
-            vw = Wc[..., :3].transpose(1, 2, 0)  # (m, 3, C)
-            ww = Wc[..., 3:].transpose(1, 2, 0)  # (m, 3, C)
-            # point velocity v + ω × p = v - [p]x ω
-            J[..., self._col_param] = vw[:, None] - _skew(p) @ ww[:, None]
-        mi = self.chain.marker_index
-        for jm in range(k):
-            for a in range(3):
-                if mi[jm, a] >= 0:
-                    J[:, jm, :, int(mi[jm, a])] = R_tool[:, :, a]
+            # world twist of every column: ω_w = R ω, v_w = R v; the point moves by
+            # R v + ω_w × (p - t) (t: slot entry origin). One batched GEMM per slot for R·[ω v].
+            cm = self._cmax
+            Xi = np.zeros((n + 1, 3, 2 * cm))
+            Xi[self._col_slot, :, self._col_pos] = tw[:, 3:]
+            Xi[self._col_slot, :, cm + self._col_pos] = tw[:, :3]
+            WV = (A2[:, :, :3] @ Xi).reshape(n + 1, m, 3, 2 * cm)
+            d = p[None] - A[:, :, None, :, 3]  # (n+1, m, k, 3)
+            wx, wy, wz = (WV[:, :, None, a, :cm] for a in range(3))  # (n+1, m, 1, cm)
+            dx, dy, dz = (d[..., a, None] for a in range(3))  # (n+1, m, k, 1)
+            Js = np.empty((n + 1, m, k, 3, cm))
+            Js[..., 0, :] = WV[:, :, None, 0, cm:] + wy * dz - wz * dy
+            Js[..., 1, :] = WV[:, :, None, 1, cm:] + wz * dx - wx * dz
+            Js[..., 2, :] = WV[:, :, None, 2, cm:] + wx * dy - wy * dx
+            J[..., self._col_param] = Js[self._col_slot, :, :, :, self._col_pos].transpose(
+                1, 2, 3, 0
+            )
+        for jm, a, col in self._marker_cols:
+            J[:, jm, :, col] = R_tool[:, :, a]
         return J, p
