@@ -189,3 +189,19 @@ def test_bad_x_shapes() -> None:
         pr.residuals(np.zeros(3))
     with pytest.raises(InvalidInput):
         pr.cost_batch(np.zeros(pr.n_parameters))
+
+
+@pytest.mark.parametrize("modified", [True, False])
+def test_dh_row_formulas_agree(modified: bool) -> None:
+    from kinecal.calib.dh import DHJoint
+    from kinecal.calib.residuals import dh_row_twists, dh_rows, dh_single
+
+    rng = np.random.default_rng(8)
+    V = rng.normal(size=(7, 5))
+    rows, tws = dh_single(V.tolist(), modified)
+    assert np.abs(rows - dh_rows(V, modified)).max() < 1e-15
+    assert np.abs(tws - dh_row_twists(V, modified)).max() < 1e-15
+    conv = "modified" if modified else "standard"
+    for r, (th, d, a, al, be) in zip(rows, V, strict=True):
+        table = DHTable("t", conv, (DHJoint(theta=th, d=d, a=a, alpha=al, beta=be),))  # type: ignore[arg-type]
+        assert np.abs(r - table.row_transform(0, 0.0)).max() < 1e-15
