@@ -133,8 +133,17 @@ def pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
-def bench_latency(client: httpx.Client, robot: str, ms: str, runs: int) -> list[float]:
+def _stamp(text: str) -> float:
+    from datetime import datetime
+
+    return datetime.fromisoformat(text.replace("Z", "+00:00")).timestamp()
+
+
+def bench_latency(
+    client: httpx.Client, robot: str, ms: str, runs: int
+) -> tuple[list[float], dict[str, float]]:
     times = []
+    stages: dict[str, list[float]] = {"queue": [], "run": [], "solve": []}
     for i in range(runs + 2):
         t0 = time.perf_counter()
         r = client.post(
@@ -142,7 +151,8 @@ def bench_latency(client: httpx.Client, robot: str, ms: str, runs: int) -> list[
         )
         job = r.json()["id"]
         while True:
-            status = client.get(f"/v1/jobs/{job}").json()["status"]
+            doc = client.get(f"/v1/jobs/{job}").json()
+            status = doc["status"]
             if status in TERMINAL:
                 break
             time.sleep(0.002)
@@ -151,7 +161,11 @@ def bench_latency(client: httpx.Client, robot: str, ms: str, runs: int) -> list[
         assert urdf.status_code == 200 and "<robot" in urdf.text
         if i >= 2:  # two warm-up runs
             times.append((time.perf_counter() - t0) * 1e3)
-    return times
+            created, started = _stamp(doc["created_at"]), _stamp(doc["started_at"])
+            stages["queue"].append((started - created) * 1e3)
+            stages["run"].append((_stamp(doc["finished_at"]) - started) * 1e3)
+            stages["solve"].append(doc["result"]["timing"]["total_s"] * 1e3)
+    return times, {k: statistics.median(v) for k, v in stages.items()}
 
 
 def bench_throughput(
@@ -269,7 +283,7 @@ def main() -> int:
         try:
             with httpx.Client(base_url=url, timeout=30) as client:
                 robot, ms = setup(client)
-                lat = bench_latency(client, robot, ms, args.latency_runs)
+                lat, stages = bench_latency(client, robot, ms, args.latency_runs)
             tp = bench_throughput(url, robot, ms, args.jobs, args.clients, process.pid, args.poll_s)
         finally:
             process.terminate()
@@ -282,7 +296,8 @@ def main() -> int:
     print(
         f"1. 45-pose lm job submit -> succeeded -> URDF, {len(lat)} runs: "
         f"median {statistics.median(lat):.1f} ms, p90 {pct(lat, 90):.1f} ms, "
-        f"min {min(lat):.1f} ms"
+        f"min {min(lat):.1f} ms; medians inside: queued {stages['queue']:.1f} ms, worker "
+        f"{stages['run']:.1f} ms of which identification {stages['solve']:.1f} ms"
     )
     print(
         f"2. {tp['jobs']} jobs by {args.clients} clients: {tp['succeeded']} succeeded, "

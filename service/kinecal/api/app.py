@@ -21,6 +21,7 @@ from .. import __version__
 from ..jobs.runner import JobRunner, create_runner
 from ..settings import Settings
 from ..store import Database
+from .convert import TerminalJobCache
 from .errors import BodySizeLimit, ServerTiming, install_error_handlers
 from .routes import health, jobs, measurements, plans, robots
 from .schemas import Problem
@@ -95,6 +96,9 @@ def create_app(settings: Settings | None = None, *, runner: JobRunner | None = N
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db.migrate()
+        # import the numerical core now, not under the first burst of requests
+        from ..calib import identify, measurements, problem, sampling  # noqa: F401
+
         active = runner if runner is not None else create_runner(settings, db)
         app.state.runner = active
         active.start()
@@ -121,6 +125,7 @@ def create_app(settings: Settings | None = None, *, runner: JobRunner | None = N
     app.state.settings = settings
     app.state.db = db
     app.state.runner = runner
+    app.state.job_cache = TerminalJobCache()
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, limit=settings.max_request_bytes)
     app.add_middleware(ServerTiming)

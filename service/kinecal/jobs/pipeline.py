@@ -321,7 +321,7 @@ def run_job(
             "traceback": traceback.format_exc(limit=8),
         }
         return _finish(db, spec, attempt, "failed", error=error)
-    document = json_safe(result.to_json())
+    document = dict(result.to_json())
     document["export_check"] = check
     document["registration"] = {
         "T_tracker_base": json_safe(result.T_tracker_base),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -35,9 +36,10 @@ def json_safe(value: Any) -> Any:
 
 
 def _json_serializer(value: Any) -> str:
-    import json
-
-    return json.dumps(json_safe(value), allow_nan=False, separators=(",", ":"))
+    try:  # fast path: already strict JSON
+        return json.dumps(value, allow_nan=False, separators=(",", ":"))
+    except (ValueError, TypeError):
+        return json.dumps(json_safe(value), allow_nan=False, separators=(",", ":"))
 
 
 def create_db_engine(url: str) -> Engine:
@@ -49,6 +51,9 @@ def create_db_engine(url: str) -> Engine:
         if database and database != ":memory:" and not database.startswith("file:"):
             Path(database).expanduser().resolve().parent.mkdir(parents=True, exist_ok=True)
         kwargs["connect_args"] = {"check_same_thread": False, "timeout": 30.0}
+        if database not in ("", ":memory:"):
+            # a connection per server thread: no reconnect churn under concurrent requests
+            kwargs.update(pool_size=20, max_overflow=20)
         engine = create_engine(url, **kwargs)
 
         @event.listens_for(engine, "connect")
@@ -61,7 +66,7 @@ def create_db_engine(url: str) -> Engine:
             cur.close()
 
         return engine
-    kwargs["pool_pre_ping"] = True
+    kwargs.update(pool_pre_ping=True, pool_size=10, max_overflow=20)
     return create_engine(url, **kwargs)
 
 

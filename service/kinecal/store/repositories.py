@@ -16,7 +16,7 @@ from datetime import timedelta
 from typing import Any
 
 from sqlalchemy import ColumnElement, and_, func, or_, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from .db import json_safe
 from .models import TERMINAL_STATUSES, JobRow, MeasurementRow, PlanRow, RobotRow, utcnow
@@ -91,6 +91,14 @@ class JobRepository:
 
     def get(self, job_id: str) -> JobRow | None:
         return self.session.get(JobRow, job_id)
+
+    def get_state(self, job_id: str) -> JobRow | None:
+        """The job without its large outputs (result, URDF, DH table) loaded: for polling."""
+        return self.session.scalars(
+            select(JobRow)
+            .where(JobRow.id == job_id)
+            .options(defer(JobRow.result), defer(JobRow.corrected_urdf), defer(JobRow.corrected_dh))
+        ).first()
 
     def add(self, row: JobRow) -> JobRow:
         self.session.add(row)
@@ -240,10 +248,10 @@ class JobRepository:
             .where(JobRow.id == job_id, JobRow.status == "running", JobRow.attempts == attempt)
             .values(
                 status=status,
-                result=json_safe(result) if result is not None else None,
+                result=result,  # the engine's JSON serializer makes it strict JSON
                 corrected_urdf=corrected_urdf,
-                corrected_dh=json_safe(corrected_dh) if corrected_dh is not None else None,
-                error=json_safe(error) if error is not None else None,
+                corrected_dh=corrected_dh,
+                error=error,
                 finished_at=now,
                 updated_at=now,
                 worker=None,

@@ -9,9 +9,10 @@ runner by id. Routes never run a job.
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 
 from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobot
@@ -23,9 +24,9 @@ from ...jobs.pipeline import (
     load_robot,
     validate,
 )
-from ...store import JobRepository, JobRow, MeasurementRepository
+from ...store import TERMINAL_STATUSES, JobRepository, JobRow, MeasurementRepository
 from ...store.repositories import new_id
-from ..convert import job_document, job_public, located
+from ..convert import TerminalJobCache, job_document, job_public, located
 from ..deps import DatabaseDep, RunnerDep, SettingsDep
 from ..errors import ApiError, conflict, not_found
 from ..schemas import JobCreate, JobList, JobPublic, JobStatus
@@ -164,9 +165,26 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobPublic, responses={404: {}})
-def get_job(job_id: str, db: DatabaseDep) -> JSONResponse:
+def get_job(job_id: str, db: DatabaseDep, request: Request) -> Response:
     """Status, progress (phase, iteration, cost), timestamps, error, and the result JSON."""
-    return JSONResponse(job_document(_job_or_404(db, job_id)))
+    cache: TerminalJobCache = request.app.state.job_cache
+    body = cache.get(job_id)
+    if body is None:
+        with db.session() as session:
+            repo = JobRepository(session)
+            row = repo.get_state(job_id)
+            if row is None:
+                raise not_found("job", job_id, loc=["path", "job_id"])
+            if row.status in TERMINAL_STATUSES:
+                row = repo.get(job_id)
+                assert row is not None
+                document = job_document(row)
+            else:
+                document = job_public(row, with_result=False).model_dump(mode="json")
+        body = json.dumps(document, separators=(",", ":")).encode()
+        if document["status"] in TERMINAL_STATUSES:
+            cache.put(job_id, body)  # a job that ended never changes again
+    return Response(body, media_type="application/json")
 
 
 @router.post(
