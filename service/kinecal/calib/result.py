@@ -27,6 +27,7 @@ from .identify.base import (
     MeasurementsLike,
     Problem,
     SolverOutput,
+    gram,
     residual_layout,
 )
 from .identify.options import Options, options_to_dict
@@ -287,7 +288,7 @@ def covariance(
     d = np.linalg.norm(J, axis=0)
     d = np.where(d > 0, d, 1.0)
     Js = J / d
-    cov_s = _spd_inverse(Js.T @ Js)
+    cov_s = _spd_inverse(gram(Js))
     cov = cov_s / np.outer(d, d)
     sig = problem.measurements.sigma
     if sig is not None:

@@ -283,6 +283,28 @@ class SolverOutput:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+#: Rows per block in :func:`gram`.
+GRAM_BLOCK = 256
+
+
+def gram(J: FloatArray) -> FloatArray:
+    """``JᵀJ`` (p, p) summed over blocks of :data:`GRAM_BLOCK` rows.
+
+    One big ``J.T @ J`` goes to OpenBLAS's multithreaded GEMM, which on a loaded machine (other
+    processes on every core: a worker pool, a test suite) spins for 10-100x the single-threaded
+    time (measured: 95 ms instead of 0.07 ms for 1,350 × 21). Blocks this small stay in one
+    thread, so the cost is predictable whatever else runs.
+    """
+    R = J.shape[0]
+    if R <= GRAM_BLOCK:
+        return np.asarray(J.T @ J, dtype=float)
+    A = np.zeros((J.shape[1], J.shape[1]))
+    for s in range(0, R, GRAM_BLOCK):
+        B = J[s : s + GRAM_BLOCK]
+        A += B.T @ B
+    return A
+
+
 def rng_from(seed: int | None) -> np.random.Generator:
     """The one random generator of a solve (PCG64, seeded: results are deterministic)."""
     return np.random.default_rng(0 if seed is None else int(seed))

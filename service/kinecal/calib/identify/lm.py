@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import FloatArray, FreeView, Monitor, Problem, SolverOutput
+from .base import FloatArray, FreeView, Monitor, Problem, SolverOutput, gram
 from .options import LMOptions
 from .robust import robust_solve
 
@@ -63,7 +63,7 @@ def levenberg_marquardt(
             status, reason = "converged", f"RMS error <= delta = {opts.delta:g} m"
             break
         g = J.T @ wr
-        A = J.T @ J
+        A = gram(J)
         cn = np.sqrt(np.diag(A))
         cn = np.where(cn > 0, cn, 1.0)
         if opts.scaling == "jacobi":  # unit diagonal

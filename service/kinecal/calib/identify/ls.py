@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import FreeView, Monitor, Problem, SolverOutput
+from .base import FreeView, Monitor, Problem, SolverOutput, gram
 from .options import LSOptions
 
 
 def _gauss_newton_step(Js: np.ndarray, wr: np.ndarray, rcond: float) -> np.ndarray:
     """``−Js⁺ e`` by the normal equations (Cholesky) when well conditioned, else SVD."""
-    N = Js.T @ Js
+    N = gram(Js)
     try:
         L = np.linalg.cholesky(N)
         dg = np.abs(np.diag(L))
