@@ -7,25 +7,33 @@ Scenario S: bundled ``space-manipulator``, DH error model (Hayati rows), point a
 origin, base frame, markers fixed (24 parameters). Scenario U: ``ur10``, joint-placement error
 model, tracker frame (registration identified), one marker identified (45 parameters).
 ``cost_batch`` runs on a swarm of 60 particles; everything on random poses within the limits.
-Each number is the median over 15 repeats of the mean of a batch of calls (µs), with the load
-average of the machine at the start (the machine is shared: compare numbers taken together).
+Each number is the median over 15 repeats of the mean of a batch of calls (µs), as wall time and
+as the process's CPU time, with the load average at the start (the machine is shared: on a loaded
+machine the CPU time is the better estimate of the unloaded wall time). BLAS runs
+single-threaded (``OPENBLAS_NUM_THREADS=1`` unless set), as in the job workers.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import statistics
-import timeit
-from collections.abc import Callable
-from pathlib import Path
 
-import numpy as np
+# single-threaded BLAS, as the workers run it: on 2 shared cores OpenBLAS threads only spin
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from kinecal.calib import robots
-from kinecal.calib.error_model import ErrorModelOptions
-from kinecal.calib.measurements import MeasurementSet
-from kinecal.calib.problem import CalibrationProblem, build_problem
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+import timeit  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from kinecal.calib import robots  # noqa: E402
+from kinecal.calib.error_model import ErrorModelOptions  # noqa: E402
+from kinecal.calib.measurements import MeasurementSet  # noqa: E402
+from kinecal.calib.problem import CalibrationProblem, build_problem  # noqa: E402
 
 README = Path(__file__).with_name("README.md")
 START, END = "<!-- residuals:start -->", "<!-- residuals:end -->"
@@ -47,15 +55,20 @@ def _problem(scenario: str, m: int) -> CalibrationProblem:
     return build_problem(model, ms, error_model="joint-placement")
 
 
-def _time(f: Callable[[], object], number: int) -> float:
-    runs = timeit.repeat(f, number=number, repeat=15)
-    return statistics.median(runs) / number * 1e6
+def _time(f: Callable[[], object], number: int) -> str:
+    """'wall / cpu' medians in µs per call (CPU time is what the process itself used: on a
+    loaded shared machine it is the better estimate of the unloaded wall time)."""
+    wall = timeit.repeat(f, number=number, repeat=15)
+    cpu = timeit.Timer(f, timer=time.process_time).repeat(number=number, repeat=15)
+    w, c = (statistics.median(r) / number * 1e6 for r in (wall, cpu))
+    return f"{w:.0f} / {c:.0f}"
 
 
 def run() -> str:
     load = os.getloadavg()[0]
     lines = [
-        f"Load average at start: {load:.2f} (2 cores). Median of 15 repeats, µs per call.",
+        f"Load average at start: {load:.2f} (2 cores). Median of 15 repeats, µs per call, "
+        "as wall / CPU time.",
         "",
         "| scenario | poses | P | cost_batch 60 particles | residuals_batch 60 | jacobian "
         "| residuals | cost |",
@@ -74,8 +87,7 @@ def run() -> str:
             t_r = _time(lambda pr=pr, x=x: pr.residuals(x), n)
             t_c = _time(lambda pr=pr, x=x: pr.cost(x), n)
             lines.append(
-                f"| {scen} | {m} | {pr.n_parameters} | {t_cb:.0f} | {t_rb:.0f} | {t_j:.0f} "
-                f"| {t_r:.0f} | {t_c:.0f} |"
+                f"| {scen} | {m} | {pr.n_parameters} | {t_cb} | {t_rb} | {t_j} | {t_r} | {t_c} |"
             )
     return "\n".join(lines)
 

@@ -491,20 +491,21 @@ class ChainEvaluator:
             # world twist of every column: ω_w = R ω, v_w = R v; the point moves by
             # R v + ω_w × (p - t) (t: slot entry origin). One batched GEMM per slot for R·[ω v].
             cm = self._cmax
-            Xi = np.zeros((n + 1, 3, 2 * cm))
-            Xi[self._col_slot, :, self._col_pos] = tw[:, 3:]
-            Xi[self._col_slot, :, cm + self._col_pos] = tw[:, :3]
-            WV = (A2[:, :, :3] @ Xi).reshape(n + 1, m, 3, 2 * cm)
-            d = p[None] - A[:, :, None, :, 3]  # (n+1, m, k, 3)
-            wx, wy, wz = (WV[:, :, None, a, :cm] for a in range(3))  # (n+1, m, 1, cm)
-            dx, dy, dz = (d[..., a, None] for a in range(3))  # (n+1, m, k, 1)
-            Js = np.empty((n + 1, m, k, 3, cm))
-            Js[..., 0, :] = WV[:, :, None, 0, cm:] + wy * dz - wz * dy
-            Js[..., 1, :] = WV[:, :, None, 1, cm:] + wz * dx - wx * dz
-            Js[..., 2, :] = WV[:, :, None, 2, cm:] + wx * dy - wy * dx
-            J[..., self._col_param] = Js[self._col_slot, :, :, :, self._col_pos].transpose(
-                1, 2, 3, 0
-            )
+            cs, cp = self._col_slot, self._col_pos
+            Xi = np.zeros((n + 1, 4, 2 * cm))  # zero 4th row: A2 stays a contiguous operand
+            Xi[cs, :3, cp] = tw[:, 3:]
+            Xi[cs, :3, cm + cp] = tw[:, :3]
+            WV = (A2 @ Xi).reshape(n + 1, m, 3, 2 * cm)
+            W = WV[cs, :, :, cp].transpose(1, 2, 0)  # (m, 3, C) world ω of every column
+            V = WV[cs, :, :, cm + cp].transpose(1, 2, 0)  # (m, 3, C) R v
+            d = p[:, :, :, None] - A[cs, :, :, 3].transpose(1, 2, 0)[:, None]  # (m, k, 3, C)
+            G = np.empty((m, k, 3, cs.size))
+            w0, w1, w2 = W[:, None, 0], W[:, None, 1], W[:, None, 2]
+            d0, d1, d2 = d[:, :, 0], d[:, :, 1], d[:, :, 2]
+            G[:, :, 0] = V[:, None, 0] + w1 * d2 - w2 * d1
+            G[:, :, 1] = V[:, None, 1] + w2 * d0 - w0 * d2
+            G[:, :, 2] = V[:, None, 2] + w0 * d1 - w1 * d0
+            J[..., self._col_param] = G
         for jm, a, col in self._marker_cols:
             J[:, jm, :, col] = R_tool[:, :, a]
         return J, p
