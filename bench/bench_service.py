@@ -264,6 +264,40 @@ def bench_throughput(
     }
 
 
+def bench_idle_gets(url: str, robot: str, n_clients: int) -> dict[str, float]:
+    """``n_clients`` clients polling ended jobs (workers idle): 50 GETs each, 50 ms apart."""
+    with httpx.Client(base_url=url, timeout=30) as c:
+        items = c.get("/v1/jobs", params={"robot_id": robot, "limit": n_clients}).json()["items"]
+    ids = [item["id"] for item in items]
+    client_ms: list[float] = []
+    server_ms: list[float] = []
+    lock = threading.Lock()
+
+    def run(job_id: str) -> None:
+        with httpx.Client(base_url=url, timeout=30) as c:
+            for _ in range(50):
+                t0 = time.perf_counter()
+                r = c.get(f"/v1/jobs/{job_id}")
+                dt = (time.perf_counter() - t0) * 1e3
+                with lock:
+                    client_ms.append(dt)
+                    server_ms.append(float(r.headers["server-timing"].split("dur=")[1]))
+                time.sleep(0.05)
+
+    threads = [threading.Thread(target=run, args=(job_id,)) for job_id in ids]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return {
+        "n": len(client_ms),
+        "client_p50": pct(client_ms, 50),
+        "client_p99": pct(client_ms, 99),
+        "server_p50": pct(server_ms, 50),
+        "server_p99": pct(server_ms, 99),
+    }
+
+
 def load_average() -> str:
     return Path("/proc/loadavg").read_text().split()[0]
 
@@ -285,6 +319,7 @@ def main() -> int:
                 robot, ms = setup(client)
                 lat, stages = bench_latency(client, robot, ms, args.latency_runs)
             tp = bench_throughput(url, robot, ms, args.jobs, args.clients, process.pid, args.poll_s)
+            idle = bench_idle_gets(url, robot, args.clients)
         finally:
             process.terminate()
             process.wait(timeout=30)
@@ -307,6 +342,12 @@ def main() -> int:
         f"p50 {tp['server_p50_ms']:.1f} ms, p99 {tp['server_p99_ms']:.1f} ms inside the "
         f"service (Server-Timing); {tp['get_n']} GETs ({tp['get_rate']:.0f}/s, each client "
         f"polling its pending jobs every {args.poll_s:g} s)"
+    )
+    print(
+        f"2b. workers idle, {args.clients} clients polling ended jobs ({idle['n']:.0f} GETs, "
+        f"50 ms apart): p50 {idle['client_p50']:.1f} ms, p99 {idle['client_p99']:.1f} ms as "
+        f"the clients see it; p50 {idle['server_p50']:.1f} ms, p99 {idle['server_p99']:.1f} ms "
+        "inside the service"
     )
     print(
         f"3. RSS after 10 jobs: API {tp['rss_api_10']:.0f} MiB, workers "
