@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import statistics
 import sys
 import tempfile
@@ -40,24 +41,39 @@ def _t(stamp: str) -> float:
 
 
 def throughput(cluster: Cluster, measurement_id: str, method: str, n: int) -> dict[str, Any]:
-    """Submit ``n`` jobs at once (a backlog), wait for all; jobs/s from the database timestamps
-    (first created -> last finished) and the median pipeline time per job."""
+    """``n`` jobs as one backlog: the job processes are paused (SIGSTOP) while the API takes the
+    submissions, then resumed; jobs/s = n / (resume -> last finished). Also the API's submit rate
+    and the CPU seconds the job processes spent per job."""
     warm = [cluster.submit(measurement_id, method, seed=10_000 + i) for i in range(2)]
     cluster.wait_all(warm, timeout=600.0)
-    ids = [cluster.submit(measurement_id, method, seed=i) for i in range(n)]
+    time.sleep(0.3)  # idle: no attempt holds a lease while paused
+    pids = cluster.job_pids()
+    for pid in pids:
+        os.kill(pid, signal.SIGSTOP)
+    try:
+        t_submit = time.perf_counter()
+        ids = [cluster.submit(measurement_id, method, seed=i) for i in range(n)]
+        submit_s = time.perf_counter() - t_submit
+        cpu0 = cluster.job_process_cpu_s()
+        resumed = time.time()
+    finally:
+        for pid in pids:
+            os.kill(pid, signal.SIGCONT)
     docs = cluster.wait_all(ids, timeout=1800.0)
+    cpu = cluster.job_process_cpu_s() - cpu0
     bad = [d["status"] for d in docs.values() if d["status"] != "succeeded"]
     assert not bad, bad
-    first = min(_t(d["created_at"]) for d in docs.values())
     last = max(_t(d["finished_at"]) for d in docs.values())
     pipeline = [float(d["result"]["job"]["pipeline_s"]) for d in docs.values()]
     run = [_t(d["finished_at"]) - _t(d["started_at"]) for d in docs.values()]
     return {
         "jobs": n,
-        "wall_s": last - first,
-        "jobs_per_s": n / (last - first),
+        "wall_s": last - resumed,
+        "jobs_per_s": n / (last - resumed),
+        "submits_per_s": n / submit_s,
         "pipeline_median_s": statistics.median(pipeline),
         "run_median_s": statistics.median(run),
+        "cpu_s_per_job": cpu / n,
     }
 
 
@@ -95,11 +111,9 @@ def run_configuration(
             cluster.start_worker(f"w{i}", concurrency=1, loglevel="warning")
         cluster.wait_workers(workers)
     measurement_id = cluster.upload_measurements(45, seed=5)
-    out: dict[str, Any] = {
-        "label": label,
-        "workers": workers,
-        "runner": cluster.env["KINECAL_RUNNER"],
-    }
+    runner = cluster.env["KINECAL_RUNNER"]
+    out: dict[str, Any] = {"label": label, "workers": workers, "runner": runner}
+    out["load_before"] = os.getloadavg()[0]
     out["lm"] = throughput(cluster, measurement_id, "lm", args.lm_jobs)
     out["pso-lm"] = throughput(cluster, measurement_id, "pso-lm", args.pso_jobs)
     out["overhead"] = overhead(cluster, measurement_id, args.overhead_jobs)
@@ -107,77 +121,95 @@ def run_configuration(
     return out
 
 
+def one_run(tmp: Path, runner: str, workers: int, args: argparse.Namespace) -> dict[str, Any]:
+    workdir = Path(tempfile.mkdtemp(dir=tmp, prefix=f"{runner}{workers}-"))
+    label = f"{runner} x{workers}"
+    if runner == "local":
+        cluster = Cluster(
+            workdir,
+            f"sqlite:///{workdir / 'kinecal.db'}",
+            "redis://unused",
+            KINECAL_RUNNER="local",
+            KINECAL_WORKERS=str(workers),
+        )
+        try:
+            return run_configuration(label, cluster, workers, False, args)
+        finally:
+            cluster.stop()
+    with throwaway_postgres() as pg, private_redis_db() as broker:
+        cluster = Cluster(workdir, pg, broker)
+        try:
+            return run_configuration(label, cluster, workers, True, args)
+        finally:
+            cluster.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--lm-jobs", type=int, default=40)
-    parser.add_argument("--pso-jobs", type=int, default=8)
+    parser.add_argument("--pso-jobs", type=int, default=20)
     parser.add_argument("--overhead-jobs", type=int, default=30)
+    parser.add_argument(
+        "--rounds", type=int, default=2, help="interleaved repetitions (best throughput kept)"
+    )
     parser.add_argument("--fleet-arms", type=int, default=10_000)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    results = []
-    load_before = os.getloadavg()[0]
+    configurations = [("local", 1), ("local", 2), ("celery", 1), ("celery", 2)]
+    runs: dict[tuple[str, int], list[dict[str, Any]]] = {c: [] for c in configurations}
     with tempfile.TemporaryDirectory() as tmp:
-        for workers in (1, 2):
-            workdir = Path(tmp) / f"local{workers}"
-            workdir.mkdir()
-            cluster = Cluster(
-                workdir,
-                f"sqlite:///{workdir / 'kinecal.db'}",
-                "redis://unused",
-                KINECAL_RUNNER="local",
-                KINECAL_WORKERS=str(workers),
-            )
-            try:
-                results.append(
-                    run_configuration(f"local x{workers}", cluster, workers, False, args)
-                )
-            finally:
-                cluster.stop()
-        for workers in (1, 2):
-            with throwaway_postgres() as pg, private_redis_db() as broker:
-                workdir = Path(tmp) / f"celery{workers}"
-                workdir.mkdir()
-                cluster = Cluster(workdir, pg, broker)
-                try:
-                    results.append(
-                        run_configuration(f"celery x{workers}", cluster, workers, True, args)
-                    )
-                finally:
-                    cluster.stop()
-    print_report(results, args, load_before)
+        for _ in range(args.rounds):
+            for runner, workers in configurations:
+                runs[(runner, workers)].append(one_run(Path(tmp), runner, workers, args))
+    print_report(runs, args)
     if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=2))
+        args.json.write_text(json.dumps({f"{r} x{w}": v for (r, w), v in runs.items()}, indent=2))
     return 0
 
 
-def print_report(results: list[dict[str, Any]], args: argparse.Namespace, load: float) -> None:
-    print(f"\nmachine: {os.cpu_count()} cores, load average before the run {load:.1f}\n")
+def _best(results: list[dict[str, Any]], method: str) -> dict[str, Any]:
+    best: dict[str, Any] = max((r[method] for r in results), key=lambda m: m["jobs_per_s"])
+    return best
+
+
+def print_report(
+    runs: dict[tuple[str, int], list[dict[str, Any]]], args: argparse.Namespace
+) -> None:
+    loads = [r["load_before"] for results in runs.values() for r in results]
     print(
-        "| runner | workers | lm jobs/s | pso-lm jobs/s | lm run median (s) | "
-        "pso-lm run median (s) | submit→start median (ms) | p90 (ms) | POST→succeeded (ms) |"
+        f"\nmachine: {os.cpu_count()} cores; load average at the start of each run "
+        f"{min(loads):.1f}-{max(loads):.1f}; best of {args.rounds} interleaved rounds; "
+        f"{args.lm_jobs} lm + {args.pso_jobs} pso-lm jobs (45 poses) per run\n"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for r in results:
-        o = r["overhead"]
+    print(
+        "| runner | workers | lm jobs/s | pso-lm jobs/s | API submits/s | lm CPU s/job | "
+        "pso-lm CPU s/job | "
+        "submit→start median (ms) | p90 (ms) | POST→succeeded median (ms) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for (runner, workers), results in runs.items():
+        lm, pso = _best(results, "lm"), _best(results, "pso-lm")
+        lm_cpu = statistics.median(r["lm"]["cpu_s_per_job"] for r in results)
+        pso_cpu = statistics.median(r["pso-lm"]["cpu_s_per_job"] for r in results)
+        submits = statistics.median(r["lm"]["submits_per_s"] for r in results)
+        starts = statistics.median(r["overhead"]["submit_to_start_median_ms"] for r in results)
+        p90 = statistics.median(r["overhead"]["submit_to_start_p90_ms"] for r in results)
+        post = statistics.median(r["overhead"]["post_to_succeeded_median_ms"] for r in results)
         print(
-            f"| {r['runner']} | {r['workers']} | {r['lm']['jobs_per_s']:.2f} | "
-            f"{r['pso-lm']['jobs_per_s']:.3f} | {r['lm']['run_median_s']:.3f} | "
-            f"{r['pso-lm']['run_median_s']:.2f} | {o['submit_to_start_median_ms']:.1f} | "
-            f"{o['submit_to_start_p90_ms']:.1f} | {o['post_to_succeeded_median_ms']:.0f} |"
+            f"| {runner} | {workers} | {lm['jobs_per_s']:.2f} | {pso['jobs_per_s']:.2f} | "
+            f"{submits:.0f} | "
+            f"{lm_cpu:.3f} | {pso_cpu:.3f} | {starts:.1f} | {p90:.1f} | {post:.0f} |"
         )
-    celery1 = next(r for r in results if r["runner"] == "celery" and r["workers"] == 1)
-    print("\nFleet sizing (one worker process = one core, from the 1-worker Celery run):")
+    celery = runs[("celery", 1)] + runs[("celery", 2)]
+    print("\nFleet sizing (Celery pool CPU per job, median over the Celery runs):")
     for method in ("lm", "pso-lm"):
-        per_job = 1.0 / celery1[method]["jobs_per_s"]
-        jobs_per_week = args.fleet_arms
-        busy = jobs_per_week * per_job
+        per_job = statistics.median(r[method]["cpu_s_per_job"] for r in celery)
+        busy = args.fleet_arms * per_job
         print(
-            f"  {method}: {per_job:.3f} s per job -> {args.fleet_arms} arms weekly = "
+            f"  {method}: {per_job:.3f} CPU s/job -> {args.fleet_arms} arms weekly = "
             f"{busy / 3600:.2f} core-hours/week = {busy / WEEK_S:.4f} cores on average; "
-            f"all in one 8-hour window: {busy / (8 * 3600):.2f} workers"
+            f"all within one hour: {busy / 3600:.2f} worker processes"
         )
-    print("\nJSON:", json.dumps(results))
 
 
 if __name__ == "__main__":

@@ -252,6 +252,23 @@ class Cluster:
         """Pids of the pool (job) processes of worker ``name``."""
         return _children(self.workers[name].pid)
 
+    def job_pids(self) -> list[int]:
+        """Pids of the processes that run jobs (children of the API and of the live workers)."""
+        parents = [p.pid for p in [self.api, *self.workers.values()] if p and p.poll() is None]
+        return [child for parent in parents for child in _children(parent)]
+
+    def job_process_cpu_s(self) -> float:
+        """CPU seconds (user + system) used so far by the processes that run jobs: the children
+        of the API (local runner pool) and of every live worker (Celery pool processes)."""
+        ticks = 0
+        for child in self.job_pids():
+            try:
+                fields = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            ticks += int(fields[11]) + int(fields[12])  # utime, stime
+        return ticks / os.sysconf("SC_CLK_TCK")
+
     def kill_worker(self, name: str) -> list[int]:
         """SIGKILL the main process of worker ``name``; returns its pool pids (they die with it,
         ``PR_SET_PDEATHSIG``)."""

@@ -305,15 +305,26 @@ class Fleet:
     def holder_alive(self, worker: str | None) -> bool:
         """Whether the attempt ``worker`` (a ``JobRow.worker``) still runs: its process exists
         (checked directly on this host) and its lease in Redis has not expired."""
-        if not worker:
-            return False
-        parsed = _parse_worker(worker)
-        if parsed is None:
-            return False  # not a Celery attempt (another runner's leftover): nobody renews it
-        host, pid, _ = parsed
-        if host == socket.gethostname() and not _pid_alive(pid):
-            return False
-        return bool(self.redis.exists(LEASE_PREFIX + worker))
+        return bool(worker) and worker in self.live_holders([worker or ""])
+
+    def live_holders(self, workers: list[str]) -> set[str]:
+        """The attempts among ``workers`` that still run (one Redis round trip for all)."""
+        here = socket.gethostname()
+        candidates = []
+        for worker in workers:
+            parsed = _parse_worker(worker)
+            if parsed is None:
+                continue  # not a Celery attempt (another runner's leftover): nobody renews it
+            host, pid, _ = parsed
+            if host == here and not _pid_alive(pid):
+                continue
+            candidates.append(worker)
+        if not candidates:
+            return set()
+        pipe = self.redis.pipeline(transaction=False)
+        for worker in candidates:
+            pipe.exists(LEASE_PREFIX + worker)
+        return {w for w, alive in zip(candidates, pipe.execute(), strict=True) if alive}
 
     # one delivery -----------------------------------------------------------------------------
 
@@ -485,7 +496,8 @@ class Fleet:
         if not running:
             return {}
         # The lease is written before the claim, so a running attempt without one is gone.
-        dead = sorted({worker or "" for _, worker, _ in running if not self.holder_alive(worker)})
+        holders = sorted({worker or "" for _, worker, _ in running})
+        dead = sorted(set(holders) - self.live_holders(holders))
         if not dead:
             return {}
         with self.db.session() as session:
