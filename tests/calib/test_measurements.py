@@ -118,6 +118,14 @@ def test_csv_round_trip_is_exact() -> None:
     assert back.sha256() == single.sha256()
 
 
+def test_byte_order_mark_and_crlf_are_accepted() -> None:
+    text = "\ufeffj1,j2,j3,x,y,z\r\n1,2,3,4,5,6\r\n"
+    ms = MeasurementSet.from_csv(
+        text, joint_names=J, angle_unit="rad", length_unit="m", frame="base"
+    )
+    assert ms.q[0].tolist() == [1.0, 2.0, 3.0] and ms.points[0, 0].tolist() == [4.0, 5.0, 6.0]
+
+
 def test_prismatic_joint_uses_length_unit() -> None:
     text = "j1,j2,j3,x,y,z\n90,250,0,1,2,3\n"
     ms = MeasurementSet.from_csv(

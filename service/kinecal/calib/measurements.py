@@ -407,7 +407,7 @@ class MeasurementSet:
         if frame not in FRAMES:
             raise InvalidInput(f"frame must be one of {list(FRAMES)}, got {frame!r}", loc=["frame"])
         rows: list[tuple[int, list[str]]] = []
-        reader = csv.reader(io.StringIO(text))
+        reader = csv.reader(io.StringIO(text.removeprefix("\ufeff")))  # spreadsheet BOM
         for lineno, row in enumerate(reader, start=1):
             if not row or all(c.strip() == "" for c in row):
                 continue
