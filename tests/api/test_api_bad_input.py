@@ -383,7 +383,8 @@ def test_wrong_state(service: Any, robot_id: str, measurement_id: str) -> None:
         job = client.get(f"/v1/jobs/{job_id}").json()
         if job["status"] in ("queued", "running"):  # not yet: 409 naming the state
             body = assert_problem(client.get(f"/v1/jobs/{job_id}/urdf"), 409, ["path", "job_id"])
-            assert "queued" in body["detail"] or "running" in body["detail"]
+            # the state it names is the one of that moment (the job may have moved on)
+            assert any(f"is {state}" in body["detail"] for state in ("queued", "running", "failed"))
         if job["status"] in ("failed", "succeeded", "canceled"):
             break
         time.sleep(0.05)
