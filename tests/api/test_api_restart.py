@@ -18,6 +18,8 @@ from kinecal_testkit import (
     simulate_points_mm,
 )
 
+from kinecal.store import Database, JobRepository
+
 
 def test_kill_and_restart(tmp_path: Path) -> None:
     db_path = tmp_path / "kinecal.db"
@@ -39,7 +41,7 @@ def test_kill_and_restart(tmp_path: Path) -> None:
                     "robot_id": robot["id"],
                     "measurement_id": upload["id"],
                     "method": "pso",
-                    "options": {"iterations": 400},
+                    "options": {"iterations": 600},
                     "seed": seed,
                 },
             )
@@ -66,6 +68,13 @@ def test_kill_and_restart(tmp_path: Path) -> None:
             first.kill()
     finally:
         first.stop()
+    # what the crash left behind, read from the database itself
+    db = Database(f"sqlite:///{db_path}")
+    with db.session() as session:
+        rows = [JobRepository(session).get(j) for j in jobs]
+        interrupted = [r.id for r in rows if r is not None and r.status == "running"]
+    db.dispose()
+    assert interrupted, "no job was running when the server died"
 
     with Server(db_path, workers=2) as second:
         client = httpx.Client(base_url=second.url, timeout=30)
@@ -77,7 +86,7 @@ def test_kill_and_restart(tmp_path: Path) -> None:
                 break
             time.sleep(0.2)
         assert all(s["status"] == "succeeded" for s in states.values()), states
-        for job_id in running:  # interrupted attempts were re-queued and ran again
+        for job_id in interrupted:  # interrupted attempts were re-queued and ran again
             assert states[job_id]["attempts"] == 2
             assert states[job_id]["result"]["job"]["attempt"] == 2
         for item in (upload, late_upload):
