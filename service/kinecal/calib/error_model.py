@@ -1,8 +1,8 @@
 """Geometric error models: named parameters, the parametrised chain, and ``apply(x)``.
 
 A calibration parameter vector ``x`` (P,) holds *corrections* to the nominal robot (SI: m, rad);
-``x = 0`` is the nominal robot with the initial registration and marker guesses. Three kinds of
-geometric parameters exist, each in its own group:
+``x = 0`` is the nominal robot with the initial registration and marker guesses. The parameters
+come in four groups (in this order in ``x``: geometry, registration, markers):
 
 ``dh`` (DH robots, both conventions; named by table row ``i = 1..n``)
     ``theta<i>, d<i>, a<i>, alpha<i>``: added to the row's values. Where the two joint axes that
@@ -10,8 +10,9 @@ geometric parameters exist, each in its own group:
     common normal is ill-conditioned (a tiny tilt moves the normal far away): that row uses
     Hayati's ``beta<i>`` (rotation about y) instead of ``d<i>``, which stays at nominal. Standard
     rows ``i = 1..n-1`` (``alpha_i`` between axes i and i+1) and modified rows ``i = 2..n``
-    (``alpha_{i-1}`` between axes i-1 and i) qualify; the reason is recorded in the warnings and in
-    :attr:`ParameterSpec.note`.
+    (``alpha_{i-1}`` between axes i-1 and i) qualify, and so does any row whose nominal ``beta`` is
+    not 0; the reason is recorded in the warnings and in :attr:`ParameterSpec.note`
+    (``hayati=False`` keeps the plain DH parameters everywhere).
 ``joint`` (any URDF)
     ``<joint>.tx, .ty, .tz, .rx, .ry, .rz``: a twist δ = (v, ω) (pinocchio's ``[linear;
     angular]`` order) composed on the joint placement, ``T_parent_joint ← T_parent_joint ·

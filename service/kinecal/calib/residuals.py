@@ -222,14 +222,6 @@ def _cross(a: Array, b: Array) -> Array:
     return out
 
 
-def _skew(t: Array) -> Array:
-    """[t]x for (..., 3) → (..., 3, 3)."""
-    out = np.zeros((*t.shape, 3))
-    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -t[..., 2], t[..., 1], -t[..., 0]
-    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = t[..., 2], -t[..., 1], t[..., 0]
-    return out
-
-
 # --------------------------------------------------------------------------- evaluator
 @dataclass(frozen=True, eq=False)
 class ChainEvaluator:
