@@ -447,3 +447,21 @@ def test_urdf_robot_job_keeps_the_urdf_and_has_no_dh_table(service: Any) -> None
         names = {e.get("name") for e in original.iter(tag)}
         assert names <= {e.get("name") for e in corrected.iter(tag)}, tag
     assert_problem(client.get(f"/v1/jobs/{job['id']}/dh"), 404, ["path", "job_id"], "no DH table")
+
+
+def test_measurement_download_as_csv(
+    service: Any, measurement_id: str, good_body: Any, unchanged: None
+) -> None:
+    client, _ = service
+    url = f"/v1/measurements/{measurement_id}"
+    r = client.get(url, headers={"Accept": "text/csv"})
+    assert_problem(r, 422, ["query", "angle_unit"], "angle_unit")
+    r = client.get(
+        url, params={"angle_unit": "deg", "length_unit": "mm"}, headers={"Accept": "text/csv"}
+    )
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    lines = r.text.strip().splitlines()
+    assert lines[0].startswith("pose_id,joint_1") and len(lines) == 1 + len(good_body["poses"])
+    first = good_body["poses"][0]
+    values = [float(v) for v in lines[1].split(",")[1:10]]
+    np.testing.assert_allclose(values, [*first["q"], *first["points"][0]], rtol=0, atol=1e-9)
