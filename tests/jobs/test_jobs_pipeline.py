@@ -69,3 +69,13 @@ def test_a_stale_attempt_writes_nothing(store: tuple[Database, str]) -> None:
     assert run_job(db, job_id, attempt) == "lost"
     row = job(db, job_id)
     assert row.status == "running" and row.worker == "other" and row.result is None
+
+
+def test_a_worker_without_supervisor_leaves_the_job_for_recovery(
+    store: tuple[Database, str],
+) -> None:
+    db, mid = store
+    job_id, attempt = claimed(db, mid, method="lm")
+    assert run_job(db, job_id, attempt, alive=lambda: False) == "lost"
+    row = job(db, job_id)
+    assert row.status == "running" and row.error is None  # re-queued at the next start

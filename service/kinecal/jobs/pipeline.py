@@ -296,7 +296,11 @@ def run_job(
             problem = build(session, spec)
         result, urdf, dh, check = _solve_and_export(problem, spec, monitor)
     except Canceled as exc:
-        status = "failed" if monitor.reason in ("time-limit", "lost") else "canceled"
+        if monitor.reason == "lost":
+            # the supervisor is gone: leave the job running, a restart re-queues it
+            log.warning("job %s attempt %d abandoned: %s", job_id, attempt, exc)
+            return "lost"
+        status = "failed" if monitor.reason == "time-limit" else "canceled"
         code = "time-limit" if monitor.reason == "time-limit" else "canceled"
         return _finish(db, spec, attempt, status, error={"code": code, "message": str(exc)})
     except CalibError as exc:
