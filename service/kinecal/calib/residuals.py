@@ -353,7 +353,13 @@ class ChainEvaluator:
                     if kind == "dh"
                     else ex[:, bid]
                 )
-                acc = M if acc is None else acc @ M
+                if acc is None:
+                    acc = M
+                elif M.ndim == 2 and acc.ndim == 3:
+                    # stack · constant: one GEMM on the stacked rows
+                    acc = (acc.reshape(-1, 4) @ M).reshape(S, 4, 4)
+                else:
+                    acc = acc @ M
             assert acc is not None
             out.append(acc[None] if acc.ndim == 2 else acc)  # (1, 4, 4) broadcasts
         return out
