@@ -365,13 +365,14 @@ def build_result(
         return float(wr @ wr) / n_poses
 
     cov.flags.writeable = False
+    names = problem.names
     return CalibrationResult(
         method=method,
         status=out.status,
         message=out.message,
         x=x,
         parameters=tuple(params),
-        free_names=tuple(problem.names[i] for i in np.flatnonzero(free)),
+        free_names=tuple(names[i] for i in np.flatnonzero(free)),
         covariance=cov,
         sigma=sigma,
         sigma_source=source,

@@ -89,15 +89,15 @@ class Swarm:
         done = 0
         for k in range(iterations):
             w = o.w_start + (o.w_end - o.w_start) * (k / (iterations - 1) if iterations > 1 else 1)
-            r1 = self.rng.random(self.x.shape)
-            r2 = self.rng.random(self.x.shape)
-            v = w * self.v + o.c1 * r1 * (self.pbest - self.x) + o.c2 * r2 * (self.gbest - self.x)
+            r = self.rng.random((2, *self.x.shape))
+            v = w * self.v
+            v += (o.c1 * r[0]) * (self.pbest - self.x)
+            v += (o.c2 * r[1]) * (self.gbest - self.x)
             np.clip(v, -self.vmax, self.vmax, out=v)
             x = self.x + v
             out = (x < self.lo) | (x > self.hi)
-            if out.any():
-                np.clip(x, self.lo, self.hi, out=x)
-                v[out] = 0.0
+            np.clip(x, self.lo, self.hi, out=x)
+            v[out] = 0.0
             self.x, self.v = x, v
             self.f = self.view.cost_batch(x)
             better = self.f < self.pbest_f
