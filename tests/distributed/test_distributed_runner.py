@@ -322,3 +322,23 @@ def test_celery_soft_time_limit_inside_a_job_ends_it_failed_time_limit(
     assert row.status == "failed" and row.error is not None
     assert row.error["code"] == "time-limit" and "4 s" in row.error["message"]
     assert row.result is None
+
+
+def test_a_running_job_that_ignores_its_cancel_is_ended_after_the_grace(env: Env) -> None:
+    job_id = env.new_job()
+    worker = f"celery:elsewhere:10:{uuid.uuid4().hex}"
+    env.redis.set(LEASE_PREFIX + worker, job_id, px=60_000)  # alive, but not stopping
+    env.claim_as(job_id, worker)
+    assert env.client.post(f"/v1/jobs/{job_id}/cancel").status_code == 202
+    assert env.fleet.reap(force=True) == {}  # within the grace: the attempt may still stop
+    assert env.row(job_id).status == "running"
+    with env.db.session() as session:
+        session.execute(
+            update(JobRow)
+            .where(JobRow.id == job_id)
+            .values(updated_at=utcnow() - timedelta(seconds=10))
+        )
+    assert env.fleet.reap(force=True) == {job_id: "canceled"}
+    row = env.row(job_id)
+    assert row.status == "canceled" and row.error is not None
+    assert row.error["code"] == "canceled" and row.result is None
