@@ -3,11 +3,20 @@ S and U), with tolerances derived from the measurement noise σ."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pinocchio as pin
 import pytest
-from _identify_scenarios import make, scenario_s, scenario_u
+from _identify_scenarios import (
+    make,
+    perturbed_placements,
+    scenario_s,
+    scenario_u,
+    tracker_pose,
+)
 
+from kinecal.calib import robots
 from kinecal.calib.identify import solve
 
 MEAN_NORM_3D = 1.5958  # E|N(0, σ² I₃)| / σ
@@ -160,3 +169,58 @@ def test_robust_loss_on_real_problem_flags_gross_errors():
     assert val_vs_truth(sc, r).mean() <= 1.5 * sc.sigma
     plain = solve(pb, "lm")
     assert val_vs_truth(sc, plain).mean() > 3 * val_vs_truth(sc, r).mean()
+
+
+def test_all_ridge_selection_solves_every_parameter_without_claiming_the_unidentifiable():
+    from kinecal.calib.error_model import ErrorModelOptions
+    from kinecal.calib.problem import build_problem
+
+    s = scenario_s(seed=5)
+    p0 = s.problem
+    em = ErrorModelOptions(kind="dh", markers=False, selection="all-ridge")
+    p = build_problem(p0.model, p0.measurements, error_model=em, validation=p0.validation)
+    assert p.free.sum() > p0.free.sum()  # unidentifiable ones are free too (ridge toward 0)
+    r = solve(p, "lm")
+    assert r.status == "converged", r.message
+    assert val_vs_truth(s, r).mean() <= s.sigma
+    by = {q.name: q for q in r.parameters}
+    for name in p.identifiability.unidentifiable:
+        assert by[name].estimated and not by[name].identifiable and by[name].std is None
+    assert r.outliers.shape == (p.n_poses, 1) and not r.outliers.any()
+    json.dumps(r.to_json(), allow_nan=False)
+
+
+def test_two_markers_with_lost_beams():
+    from kinecal.calib.error_model import ErrorModelOptions
+    from kinecal.calib.measurements import MeasurementSet
+    from kinecal.calib.problem import build_problem
+
+    nominal = robots.load("ur10")
+    true = perturbed_placements(nominal, np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    q = nominal.random_configurations(50, rng)
+    mk = np.array([[0.015, 0.150, -0.020], [-0.060, 0.020, 0.080]])
+    T = tracker_pose()
+    pts = np.stack([true.positions(q, p_tool=m) for m in mk], axis=1) @ T[:3, :3].T + T[:3, 3]
+    noisy = pts + rng.standard_normal(pts.shape) * 2e-5
+    noisy[[3, 8, 20], 1] = np.nan  # marker B lost in three poses
+    noisy[11, 0] = np.nan  # marker A lost once
+    ms = MeasurementSet.create(
+        nominal.joint_names, q[:40], noisy[:40], frame="tracker", markers=["A", "B"]
+    )
+    val = MeasurementSet.create(
+        nominal.joint_names, q[40:], noisy[40:], frame="tracker", markers=["A", "B"]
+    )
+    p = build_problem(
+        nominal, ms, error_model=ErrorModelOptions(kind="joint-placement"), validation=val
+    )
+    r = solve(p)
+    assert r.status == "converged", r.message
+    assert r.statistics.validation_after.mean <= 2.0 * MEAN_NORM_3D * 2e-5
+    assert r.statistics.train_after.n_points == 80 - 4
+    assert np.isnan(r.residuals[3, 1]).all() and not r.outliers[3, 1]
+    j = r.to_json()
+    assert j["pose_residuals"][3]["error_mm"][1] is None
+    assert j["pose_residuals"][3]["residual_mm"][1] == [None, None, None]
+    json.dumps(j, allow_nan=False)
+    assert r.marker_offsets.shape == (2, 3)
