@@ -176,6 +176,7 @@ class Cluster:
             **env,
         }
         self.api: subprocess.Popen[bytes] | None = None
+        self.replicas: list[subprocess.Popen[bytes]] = []
         self.workers: dict[str, subprocess.Popen[bytes]] = {}
         self.logs: list[Path] = []
         self.http = httpx.Client(base_url=self.url, timeout=30.0)
@@ -188,7 +189,7 @@ class Cluster:
             argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=self.workdir
         )
 
-    def start_api(self, timeout: float = 60.0) -> None:
+    def _start_uvicorn(self, port: int, timeout: float) -> subprocess.Popen[bytes]:
         argv = [
             sys.executable,
             "-m",
@@ -198,20 +199,30 @@ class Cluster:
             "--host",
             "127.0.0.1",
             "--port",
-            str(self.port),
+            str(port),
             "--log-level",
             "warning",
         ]
-        self.api = self._spawn(argv, f"api-{len(self.logs)}")
+        process = self._spawn(argv, f"api-{port}-{len(self.logs)}")
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self.api.poll() is not None:
+            if process.poll() is not None:
                 raise RuntimeError(f"API exited early:\n{self.log_text()}")
             with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"{self.url}/v1/health", timeout=2.0).status_code == 200:
-                    return
+                if httpx.get(f"http://127.0.0.1:{port}/v1/health", timeout=2.0).status_code == 200:
+                    return process
             time.sleep(0.1)
         raise RuntimeError(f"API not ready in {timeout} s:\n{self.log_text()}")
+
+    def start_api(self, timeout: float = 60.0) -> None:
+        """Start (or restart) the primary API process on ``self.port``."""
+        self.api = self._start_uvicorn(self.port, timeout)
+
+    def start_replica(self, timeout: float = 60.0) -> str:
+        """Start one more API process (another port, same database and broker); its URL."""
+        port = free_port()
+        self.replicas.append(self._start_uvicorn(port, timeout))
+        return f"http://127.0.0.1:{port}"
 
     def kill_api(self) -> None:
         """SIGKILL the API process (no shutdown code runs)."""
@@ -279,11 +290,12 @@ class Cluster:
         return pool
 
     def stop(self) -> None:
-        for process in [*self.workers.values(), self.api]:
+        processes = [*self.workers.values(), self.api, *self.replicas]
+        for process in processes:
             if process is None or process.poll() is not None:
                 continue
             process.send_signal(signal.SIGTERM)
-        for process in [*self.workers.values(), self.api]:
+        for process in processes:
             if process is None:
                 continue
             try:

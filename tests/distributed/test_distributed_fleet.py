@@ -1,6 +1,6 @@
-"""The distributed setup for real: an API process (uvicorn, ``KINECAL_RUNNER=celery``) and
+"""The distributed setup for real: two API processes (uvicorn, ``KINECAL_RUNNER=celery``) and
 ``kinecal worker`` processes on PostgreSQL and Redis. Workers are killed with SIGKILL in the
-middle of jobs, the API is killed and restarted; every job must end ``succeeded`` exactly once.
+middle of jobs, an API is killed and restarted; every job must end ``succeeded`` exactly once.
 """
 
 from __future__ import annotations
@@ -16,9 +16,10 @@ from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 
+import httpx
 import pytest
 import redis
-from kinecal_cluster import Cluster
+from kinecal_cluster import ROBOT_ID, Cluster
 from sqlalchemy import create_engine, text
 
 from kinecal.jobs.celery import LEASE_PREFIX
@@ -98,9 +99,16 @@ def test_jobs_survive_killed_workers_and_an_api_restart(
     cluster: Cluster, postgres_url: str, redis_url: str
 ) -> None:
     cluster.start_api()
+    replica = httpx.Client(base_url=cluster.start_replica(), timeout=30.0)
     measurement_ids = [cluster.upload_measurements(45, seed) for seed in range(4)]
-    # A backlog first (queued in Redis, no worker yet), so that the kills below land mid-run.
-    jobs = [cluster.submit(measurement_ids[i % 4], "lm", seed=i) for i in range(80)]
+    # A backlog first (queued in Redis, no worker yet), so that the kills below land mid-run;
+    # half of it through a second API replica.
+    jobs = [cluster.submit(measurement_ids[i % 4], "lm", seed=i) for i in range(0, 80, 2)]
+    for i in range(1, 80, 2):
+        body = {"robot_id": ROBOT_ID, "measurement_id": measurement_ids[i % 4], "method": "lm"}
+        r = replica.post("/v1/jobs", json={**body, "seed": i})
+        assert r.status_code == 202, r.text
+        jobs.append(r.json()["id"])
     cluster.start_worker("a")
     cluster.start_worker("b")
     cluster.wait_workers(2)
@@ -121,6 +129,9 @@ def test_jobs_survive_killed_workers_and_an_api_restart(
     rows.close()
 
     docs = cluster.wait_all(jobs, timeout=150.0)
+    # The replica saw the same jobs all along (one database).
+    assert replica.get(f"/v1/jobs/{jobs[-1]}").json()["status"] == "succeeded"
+    replica.close()
     statuses = Counter(doc["status"] for doc in docs.values())
     assert statuses == {"succeeded": 100}, {
         j: (d["status"], d["error"]) for j, d in docs.items() if d["status"] != "succeeded"

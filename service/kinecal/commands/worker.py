@@ -106,6 +106,9 @@ def _wait_for_schema(database_url: str, timeout_s: float) -> bool:
 def run_worker_command(args: argparse.Namespace) -> int:
     for variable in _THREAD_VARIABLES:
         os.environ.setdefault(variable, "1")
+    # The reaper runs on the worker's event loop: an unreachable PostgreSQL must not block it
+    # for minutes (libpq's connect timeout, seconds).
+    os.environ.setdefault("PGCONNECT_TIMEOUT", "10")
     from ..settings import Settings
 
     overrides: dict[str, Any] = {"runner": "celery"}
