@@ -119,3 +119,26 @@ def test_priority_breaks_exact_ties() -> None:
     assert info.selected == ("geo",)
     info, _ = analyze(J, s, ["geo", "reg"], np.ones(2, bool), n_poses=5, priority=np.array([2, 0]))
     assert info.selected == ("reg",) and info.combinations == ("reg + geo",)
+
+
+def test_joint_placement_ur10_in_the_tracker_frame() -> None:
+    """45 parameters (36 joint placements, registration, one marker) determine 27 directions:
+    the registration absorbs all six first-joint placement errors, the marker the last ones."""
+    ur = robots.load("ur10")
+    q = ur.random_configurations(50, np.random.default_rng(2))
+    pts = ur.positions(q, [0.015, 0.15, -0.02]) + np.array([1.8, 0.9, 0.3])
+    ms = MeasurementSet.create(ur.joint_names, q, pts, frame="tracker")
+    pr = build_problem(ur, ms, error_model="joint-placement")
+    info = pr.identifiability
+    assert (info.n_parameters, info.rank) == (45, 27)
+    first = [f"shoulder_pan_joint.{c}" for c in ("tx", "ty", "tz", "rx", "ry", "rz")]
+    assert set(first) <= set(info.unidentifiable)
+    reg = [n for n in pr.names if n.startswith("T_tracker_base.")]
+    assert set(reg) <= set(info.selected)
+    # shoulder height 127.3 mm: a tilt of the first joint moves the points like a shift
+    assert "T_tracker_base.tx + shoulder_pan_joint.tx - 0.1273*shoulder_pan_joint.ry" in (
+        info.combinations
+    )
+    assert "marker.z + wrist_3_joint.ty" in info.combinations
+    assert int(pr.free.sum()) == 27
+    assert not any(f and n in info.unidentifiable for n, f in zip(pr.names, pr.free, strict=True))

@@ -126,6 +126,25 @@ def test_byte_order_mark_and_crlf_are_accepted() -> None:
     assert ms.q[0].tolist() == [1.0, 2.0, 3.0] and ms.points[0, 0].tolist() == [4.0, 5.0, 6.0]
 
 
+def test_per_marker_sigma_columns() -> None:
+    text = "j1,j2,j3,a_x,a_y,a_z,b_x,b_y,b_z,a_sigma_mm,b_sigma_mm\n0,0,0,1,2,3,4,5,6,0.01,0.05\n"
+    ms = MeasurementSet.from_csv(
+        text, joint_names=J, angle_unit="deg", length_unit="mm", frame="base"
+    )
+    assert ms.sigma is not None and ms.sigma[0].tolist() == pytest.approx([1e-5, 5e-5])
+    out = ms.to_csv(length_unit="mm", angle_unit="deg")
+    assert out.splitlines()[0].endswith("a_sigma_mm,b_sigma_mm")
+    with pytest.raises(InvalidInput, match="unknown marker") as err:
+        MeasurementSet.from_csv(
+            text.replace("b_sigma_mm", "c_sigma_mm"),
+            joint_names=J,
+            angle_unit="deg",
+            length_unit="mm",
+            frame="base",
+        )
+    assert err.value.errors[0]["loc"] == ["line", 1, "c_sigma_mm"]
+
+
 def test_prismatic_joint_uses_length_unit() -> None:
     text = "j1,j2,j3,x,y,z\n90,250,0,1,2,3\n"
     ms = MeasurementSet.from_csv(
