@@ -25,7 +25,9 @@ def postgres_url() -> Iterator[str]:
         cm = kinecal_cluster.throwaway_postgres()
         url = cm.__enter__()
     except kinecal_cluster.ServersUnavailable as exc:
-        pytest.fail(f"{exc} (the distributed tests need the real server; see README)")
+        pytest.fail(
+            f"{exc} (the distributed tests need the real server; see README)", pytrace=False
+        )
     try:
         yield url
     finally:
@@ -39,7 +41,9 @@ def redis_url() -> Iterator[str]:
         cm = kinecal_cluster.private_redis_db()
         url = cm.__enter__()
     except kinecal_cluster.ServersUnavailable as exc:
-        pytest.fail(f"{exc} (the distributed tests need the real server; see README)")
+        pytest.fail(
+            f"{exc} (the distributed tests need the real server; see README)", pytrace=False
+        )
     try:
         yield url
     finally:
