@@ -255,6 +255,17 @@ def _errors(problem: Problem, x: FloatArray, ms: MeasurementsLike) -> FloatArray
     return point_errors(pred, np.asarray(ms.points))
 
 
+def _residuals_from_errors(problem: Problem, x: FloatArray, errors: FloatArray) -> FloatArray:
+    """``problem.residuals(x)`` (R,) taken from the training errors (m, k, 3) when every row is
+    a measurement row (pose-major, marker, axis x y z); else evaluated."""
+    pose, marker = residual_layout(problem)
+    if pose.size == 0 or np.any(pose < 0) or pose.size % 3:
+        return np.asarray(problem.residuals(x), dtype=float)
+    axis = getattr(problem, "row_axis", None)
+    ax = np.tile(np.arange(3), pose.size // 3) if axis is None else np.asarray(axis)
+    return np.asarray(errors, dtype=float)[pose, marker, ax]
+
+
 def _spd_inverse(N: FloatArray) -> FloatArray:
     """Inverse of a symmetric positive semi-definite matrix: Cholesky when it is definite (the
     free set is the identifiable one), else the pseudo-inverse. (LAPACK's multithreaded
@@ -319,8 +330,12 @@ def build_result(
     x.flags.writeable = False
     x0 = np.asarray(problem.x0, dtype=float)
     free = np.asarray(problem.free, dtype=bool)
-    r_x = np.asarray(problem.residuals(x), dtype=float)
-    r_x0 = np.asarray(problem.residuals(x0), dtype=float)
+    ms = problem.measurements
+    val = problem.validation
+    res = _errors(problem, x, ms)
+    res0 = _errors(problem, x0, ms)
+    r_x = _residuals_from_errors(problem, x, res)
+    r_x0 = _residuals_from_errors(problem, x0, res0)
     cov, sigma, source = covariance(problem, x, out.robust_weights, r_x)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     unident = set(problem.identifiability.unidentifiable)
@@ -341,11 +356,8 @@ def build_result(
                 estimated=bool(free[i]),
             )
         )
-    ms = problem.measurements
-    val = problem.validation
-    res = _errors(problem, x, ms)
     stats = Statistics(
-        train_before=error_statistics(_errors(problem, x0, ms)),
+        train_before=error_statistics(res0),
         train_after=error_statistics(res),
         validation_before=error_statistics(_errors(problem, x0, val)) if val is not None else None,
         validation_after=error_statistics(_errors(problem, x, val)) if val is not None else None,

@@ -203,6 +203,7 @@ class FreeView:
                 loc=["measurements"],
             )
         self.set_extra(extra)
+        self._buffers: dict[int, FloatArray] = {}
         lo = np.asarray(problem.lower, dtype=float)[self.index]
         hi = np.asarray(problem.upper, dtype=float)[self.index]
         self.lower = lo
@@ -223,8 +224,13 @@ class FreeView:
         return x
 
     def full_batch(self, Z: FloatArray) -> FloatArray:
-        """``X (S, P)`` for ``Z (S, p)``."""
-        X = np.broadcast_to(self.x0, (Z.shape[0], self.x0.size)).copy()
+        """``X (S, P)`` for ``Z (S, p)``. The array is a buffer reused by the next call of the
+        same size (the held columns are written once): use it before calling again."""
+        S = Z.shape[0]
+        X = self._buffers.get(S)
+        if X is None:
+            X = np.broadcast_to(self.x0, (S, self.x0.size)).copy()
+            self._buffers[S] = X
         X[:, self.index] = Z
         return X
 

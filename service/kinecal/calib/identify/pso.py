@@ -70,10 +70,12 @@ class Swarm:
         self.iteration = 0
 
     def _update_global(self) -> None:
-        f = np.where(np.isfinite(self.pbest_f), self.pbest_f, np.inf)
-        i = int(np.argmin(f))
+        i = int(np.argmin(self.pbest_f))
+        if not math.isfinite(float(self.pbest_f[i])):  # NaN costs: ignore them
+            f = np.where(np.isfinite(self.pbest_f), self.pbest_f, np.inf)
+            i = int(np.argmin(f))
         self.gbest = self.pbest[i].copy()
-        self.gbest_f = float(f[i])
+        self.gbest_f = float(self.pbest_f[i])
 
     def run(
         self,
@@ -90,15 +92,22 @@ class Swarm:
         for k in range(iterations):
             w = o.w_start + (o.w_end - o.w_start) * (k / (iterations - 1) if iterations > 1 else 1)
             r = self.rng.random((2, *self.x.shape))
-            v = w * self.v
-            v += (o.c1 * r[0]) * (self.pbest - self.x)
-            v += (o.c2 * r[1]) * (self.gbest - self.x)
+            r[0] *= o.c1
+            r[1] *= o.c2
+            x, v = self.x, self.v  # updated in place
+            v *= w
+            d = self.pbest - x
+            d *= r[0]
+            v += d
+            np.subtract(self.gbest, x, out=d)
+            d *= r[1]
+            v += d
             np.clip(v, -self.vmax, self.vmax, out=v)
-            x = self.x + v
-            out = (x < self.lo) | (x > self.hi)
+            x += v
+            out = x < self.lo
+            out |= x > self.hi
             np.clip(x, self.lo, self.hi, out=x)
             v[out] = 0.0
-            self.x, self.v = x, v
             self.f = self.view.cost_batch(x)
             better = self.f < self.pbest_f
             self.pbest[better] = x[better]

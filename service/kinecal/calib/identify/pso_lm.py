@@ -47,12 +47,12 @@ def solve_pso_lm(
         run, weights, _ = robust_solve(view, z_start, lm_opts, monitor, inner)
         lm_offset += run.iterations
         z = run.z
-        if weights is not None:
-            swarm.refresh()
-        swarm.inject(z)
         if run.status == "converged":
             status, reason = "converged", run.reason
             break
+        if weights is not None:
+            swarm.refresh()
+        swarm.inject(z)
         if run.status == "ineffective":
             events.append(f"cycle {cycle}: LM ineffective ({run.reason}), worst particles replaced")
             swarm.resample(z, opts.replace_fraction, opts.resample_spread)
