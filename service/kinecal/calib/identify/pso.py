@@ -107,11 +107,11 @@ class Swarm:
             out = x < self.lo
             out |= x > self.hi
             np.clip(x, self.lo, self.hi, out=x)
-            v[out] = 0.0
+            np.putmask(v, out, 0.0)
             self.f = self.view.cost_batch(x)
             better = self.f < self.pbest_f
-            self.pbest[better] = x[better]
-            self.pbest_f[better] = self.f[better]
+            np.copyto(self.pbest, x, where=better[:, None])
+            np.copyto(self.pbest_f, self.f, where=better)
             self._update_global()
             self.iteration += 1
             done += 1
