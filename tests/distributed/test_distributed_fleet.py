@@ -69,12 +69,31 @@ class Rows:
         self.engine.dispose()
 
 
+def _wait_gone(pid: int, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            return
+        if state in ("Z", "X"):
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} survived SIGKILL")
+
+
 def kill_in_the_middle_of_a_job(
-    cluster: Cluster, rows: Rows, name: str, *, pool_only: bool, timeout: float = 30.0
+    cluster: Cluster,
+    rows: Rows,
+    name: str,
+    *,
+    pool_only: bool,
+    killed: list[int],
+    timeout: float = 30.0,
 ) -> str:
     """SIGKILL worker ``name`` (its main process, or only its pool process) while it runs a job
     and return that job's id. Retried while the kill missed (the job had just finished: its
-    result was written by the killed process)."""
+    result was written by the killed process). Every killed pool pid is appended to ``killed``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         busy = rows.running_on(cluster.pool_pids(name))
@@ -85,7 +104,9 @@ def kill_in_the_middle_of_a_job(
         if pool_only:
             os.kill(pid, signal.SIGKILL)
         else:
-            cluster.kill_worker(name)
+            cluster.kill_worker(name)  # the pool process follows (PR_SET_PDEATHSIG)
+        killed.append(pid)
+        _wait_gone(pid)
         status, _, _, result_pid = rows.get(job_id)
         if not (status == "succeeded" and result_pid == pid):
             return job_id  # killed before it could finish
@@ -115,9 +136,10 @@ def test_jobs_survive_killed_workers_and_an_api_restart(
 
     # 1. Machine loss: SIGKILL worker a's main process (its pool process dies with it).
     rows = Rows(postgres_url)
-    machine_victim = kill_in_the_middle_of_a_job(cluster, rows, "a", pool_only=False)
+    killed: list[int] = []
+    machine_victim = kill_in_the_middle_of_a_job(cluster, rows, "a", pool_only=False, killed=killed)
     # 2. Process loss: SIGKILL worker b's pool process (Celery: WorkerLostError, re-delivery).
-    process_victim = kill_in_the_middle_of_a_job(cluster, rows, "b", pool_only=True)
+    process_victim = kill_in_the_middle_of_a_job(cluster, rows, "b", pool_only=True, killed=killed)
     # A supervisor (systemd, compose restart policy) brings worker a back.
     cluster.start_worker("a2")
 
@@ -144,14 +166,17 @@ def test_jobs_survive_killed_workers_and_an_api_restart(
         expected = 1 + [machine_victim, process_victim].count(job_id)
         assert doc["attempts"] == expected, (job_id, doc["attempts"])
     # Exactly one attempt of each job wrote a terminal state (the pipeline logs each write that
-    # owned the row), across every worker that ever ran.
-    finishes = Counter()
+    # owned the row), across every worker that ever ran; a process SIGKILLed right after its
+    # write (a kill that missed) may not have logged it.
+    finishes: Counter[str] = Counter()
     for path in cluster.logs:
         for job_id, attempt, status in FINISHED.findall(path.read_text(errors="replace")):
             assert status == "succeeded"
             assert int(attempt) == docs[job_id]["attempts"]
             finishes[job_id] += 1
-    assert set(finishes) == set(jobs) and set(finishes.values()) == {1}
+    assert set(finishes.values()) == {1}
+    unlogged = set(jobs) - set(finishes)
+    assert all(docs[j]["result"]["job"]["worker_pid"] in killed for j in unlogged), unlogged
     # Nothing stuck or lost: the database holds exactly these jobs, all finished; uploads kept.
     health = cluster.request("GET", "/v1/health").json()
     assert health["jobs"] == {
