@@ -78,6 +78,10 @@ class ErrorModelOptions:
         hayati: use Hayati's beta instead of d on (nearly) parallel-axis DH rows.
         parallel_tolerance: angle (rad) under which two consecutive axes count as parallel.
         rank_rtol: singular values below ``rank_rtol · σ_max`` of the scaled Jacobian are zero.
+            The default 1e-3 keeps the condition number of the identified subset under 1000 in
+            1 mm / 1 mrad units: a direction 1000× weaker than the strongest would be fitted to
+            noise (e.g. d5 and α6 of a marker a millimetre off the last axis, σ ≈ 100 mm),
+            and is held at nominal and reported instead.
     """
 
     kind: ErrorKind = "dh"
@@ -88,7 +92,7 @@ class ErrorModelOptions:
     ridge: float = 1e-6
     hayati: bool = True
     parallel_tolerance: float = math.radians(5.0)
-    rank_rtol: float = 1e-6
+    rank_rtol: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.kind not in ("dh", "joint-placement"):

@@ -100,7 +100,7 @@ def analyze(
     candidates: NDArray[np.bool_],
     *,
     n_poses: int,
-    rtol: float = 1e-6,
+    rtol: float = 1e-3,
     priority: NDArray[np.integer[Any]] | None = None,
 ) -> tuple[Identifiability, NDArray[np.bool_]]:
     """Identifiability of the ``candidates`` columns of ``J`` (R, P).
@@ -165,10 +165,12 @@ def analyze(
         JU = J[:, uni] * scales[uni][None, :]
         Cs, *_ = np.linalg.lstsq(JS, JU, rcond=None)  # scaled: JS·Cs = JU
         # unscaled coefficient: Δs_identified = Δs + Σ_u c_su Δu, c_su = Cs_su·scale_u/scale_s
+        # only terms that carry at least 1 % of a held parameter (in 1 mm / 1 mrad units) are
+        # named: below that, the identified value is the parameter itself for any practical use
         for a, s in enumerate(sel):
             terms = []
             for b, u in enumerate(uni):
-                if abs(Cs[a, b]) > 1e-6 and col_norm[np.searchsorted(cand, u)] > tol:
+                if abs(Cs[a, b]) > 1e-2 and col_norm[np.searchsorted(cand, u)] > tol:
                     c = Cs[a, b] * scales[u] / scales[s]
                     terms.append(_fmt_coef(float(c), names[u]))
             if terms:
