@@ -183,7 +183,8 @@ class Cluster:
 
     def _spawn(self, argv: list[str], name: str) -> subprocess.Popen[bytes]:
         path = self.workdir / f"{name}.log"
-        self.logs.append(path)
+        if path not in self.logs:  # a restarted process appends to its log
+            self.logs.append(path)
         log = path.open("ab")
         return subprocess.Popen(
             argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=self.workdir
