@@ -12,6 +12,7 @@ import base64
 import json
 import socket
 import subprocess
+import time
 import uuid
 from collections.abc import Iterator
 from datetime import timedelta
@@ -26,7 +27,6 @@ from sqlalchemy import update
 from kinecal.api import create_app
 from kinecal.jobs.celery import (
     LEASE_PREFIX,
-    SENT_PREFIX,
     TASK_NAME,
     CeleryRunner,
     Fleet,
@@ -174,7 +174,6 @@ def test_the_message_carries_only_the_job_id(env: Env) -> None:
     assert headers["task"] == TASK_NAME
     soft, hard = time_limits(7.0, env.settings)
     assert headers["timelimit"] == [hard, soft]  # Celery's order: (hard, soft)
-    assert env.redis.get(SENT_PREFIX + job_id) == headers["id"].encode()
     health = runner.health()
     assert health["ok"] is True and health["queued_messages"] == 1 and health["workers"] == 0
     runner.app.close()
@@ -278,21 +277,38 @@ def test_overdue_and_hard_killed_jobs_end_failed_time_limit(env: Env) -> None:
     assert row.error["code"] == "time-limit" and "hard limit 7 s" in row.error["message"]
 
 
-def test_a_queued_job_whose_message_was_lost_is_sent_again(env: Env) -> None:
-    job_id = env.new_job()  # committed, but the API died before sending
-    assert env.queue_length() == 0
-    assert env.fleet.reap(force=True) == {}  # too young: its API may still be sending it
+def _age(env: Env, job_id: str, seconds: float) -> None:
     with env.db.session() as session:
         session.execute(
             update(JobRow)
             .where(JobRow.id == job_id)
-            .values(updated_at=utcnow() - timedelta(seconds=60))
+            .values(updated_at=utcnow() - timedelta(seconds=seconds))
         )
+
+
+def test_a_queued_job_whose_message_was_lost_is_sent_again(env: Env) -> None:
+    job_id = env.new_job()  # committed, but the API died before sending
+    assert env.queue_length() == 0
+    assert env.fleet.reap(force=True) == {}  # too young: its API may still be sending it
+    _age(env, job_id, 60)
     assert env.fleet.reap(force=True) == {job_id: "re-sent"}
-    assert env.queue_length() == 1 and env.redis.exists(SENT_PREFIX + job_id)
-    assert env.fleet.reap(force=True) == {}  # sent once, not again
+    assert env.queue_length() == 1
+    assert env.fleet.reap(force=True) == {}  # its message waits in the queue: not sent again
     assert env.fleet.execute(job_id, uuid.uuid4().hex) == "attempt 1: succeeded"
-    assert not env.redis.exists(SENT_PREFIX + job_id)
+
+
+def test_a_message_stuck_with_a_dead_consumer_is_sent_again(env: Env) -> None:
+    job_id = env.new_job()
+    _age(env, job_id, 60)
+    # A worker fetched the message (kombu's unacked hash + index) and died before its pool
+    # process claimed the job; the message comes back only after the visibility timeout.
+    raw = json.dumps([{"headers": {"argsrepr": f"['{job_id}']"}}, "", "kinecal"])
+    env.redis.hset("unacked", "tag-1", raw)
+    env.redis.zadd("unacked_index", {"tag-1": time.time()})
+    assert env.fleet.reap(force=True) == {}  # just delivered: the worker is about to claim it
+    env.redis.zadd("unacked_index", {"tag-1": time.time() - 30})
+    assert env.fleet.reap(force=True) == {job_id: "re-sent"}
+    assert env.queue_length() == 1
 
 
 def test_only_one_reaper_runs_at_a_time(env: Env) -> None:

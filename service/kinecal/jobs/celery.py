@@ -68,13 +68,14 @@ log = logging.getLogger("kinecal.jobs.celery")
 TASK_NAME = "kinecal.run_job"
 #: Redis key prefixes (in the broker's database).
 LEASE_PREFIX = "kinecal:lease:"
-SENT_PREFIX = "kinecal:sent:"
 WORKER_PREFIX = "kinecal:worker:"
 REAPER_LOCK = "kinecal:reaper"
-#: How long the "message sent" marker of a queued job lives, seconds.
-SENT_TTL_S = 7 * 24 * 3600
-#: A queued job without a sent marker is re-sent once it is older than this, seconds.
+#: A queued job this old (seconds since its last transition) whose message is neither in the
+#: broker queue nor freshly delivered to a worker is sent again.
 UNSENT_AFTER_S = 5.0
+#: kombu's Redis transport: delivered, unacknowledged messages and their delivery times.
+UNACKED_KEY = "unacked"
+UNACKED_INDEX_KEY = "unacked_index"
 #: Largest number of rows one reaper pass looks at, per kind.
 REAP_BATCH = 1000
 
@@ -218,13 +219,8 @@ class Lease:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def acquire(self, *, forget: str | None = None) -> None:
-        """Take the lease (and delete the key ``forget`` in the same round trip)."""
-        pipe = self.client.pipeline(transaction=False)
-        pipe.set(self.key, self.value, px=self.ttl_ms)
-        if forget is not None:
-            pipe.delete(forget)
-        pipe.execute()
+    def acquire(self) -> None:
+        self.client.set(self.key, self.value, px=self.ttl_ms)
 
     def keep_alive(self) -> None:
         """Renew the lease every ``ttl / 3`` from a daemon thread until :meth:`release`."""
@@ -359,7 +355,7 @@ class Fleet:
         terminal job is skipped, a job running on a live worker is skipped, a job running on a
         dead worker is re-queued (or ends ``failed`` / ``canceled``) and claimed again.
         """
-        lease.acquire(forget=SENT_PREFIX + job_id)  # before the claim: never a claim unleased
+        lease.acquire()  # before the claim: no claimed attempt is ever without a lease
         for _ in range(3):
             with self.db.session() as session:
                 repo = JobRepository(session)
@@ -427,21 +423,14 @@ class Fleet:
         limit = float(time_limit_s or self.settings.job_time_limit_s)
         soft, hard = time_limits(limit, self.settings)
         task_id = uuid.uuid4().hex
-        # The marker first: the consumer deletes it, so it must exist before the message does.
-        self.redis.set(SENT_PREFIX + job_id, task_id, ex=SENT_TTL_S)
-        try:
-            self.app.send_task(
-                TASK_NAME,
-                args=[job_id],
-                task_id=task_id,
-                queue=self.settings.celery_queue,
-                soft_time_limit=soft,
-                time_limit=hard,
-            )
-        except Exception:
-            with contextlib.suppress(Exception):
-                self.redis.delete(SENT_PREFIX + job_id)
-            raise
+        self.app.send_task(
+            TASK_NAME,
+            args=[job_id],
+            task_id=task_id,
+            queue=self.settings.celery_queue,
+            soft_time_limit=soft,
+            time_limit=hard,
+        )
         return task_id
 
     # reaping ----------------------------------------------------------------------------------
@@ -515,6 +504,11 @@ class Fleet:
         return {job_id: f"worker lost -> {status}" for job_id, status in outcome.items()}
 
     def _resend_unsent(self) -> dict[str, str]:
+        """Re-send queued jobs whose message is lost: an API killed between commit and send, a
+        broker that lost its data, a worker killed after it fetched the message but before its
+        pool process claimed the job. Only checked when the queue is empty (otherwise the job
+        may still be waiting in it); a message delivered less than ``UNSENT_AFTER_S`` ago is
+        about to be claimed. A duplicate is harmless: its delivery finds the job claimed."""
         horizon = utcnow() - timedelta(seconds=UNSENT_AFTER_S)
         with self.db.session() as session:
             rows = session.execute(
@@ -523,15 +517,20 @@ class Fleet:
                 .order_by(JobRow.created_at)
                 .limit(REAP_BATCH)
             ).all()
-        if not rows:
+        if not rows or self.redis.llen(self.settings.celery_queue) > 0:
             return {}
         pipe = self.redis.pipeline(transaction=False)
-        for job_id, _ in rows:
-            pipe.exists(SENT_PREFIX + job_id)
-        present = pipe.execute()
+        pipe.hgetall(UNACKED_KEY)
+        pipe.zrange(UNACKED_INDEX_KEY, 0, -1, withscores=True)
+        unacked, index = pipe.execute()
+        delivered_at = {tag: score for tag, score in index}
+        now = time.time()
+        fresh = b"\n".join(
+            raw for tag, raw in unacked.items() if now - delivered_at.get(tag, 0.0) < UNSENT_AFTER_S
+        )
         done: dict[str, str] = {}
-        for (job_id, limit), sent in zip(rows, present, strict=True):
-            if not sent:
+        for job_id, limit in rows:
+            if job_id.encode() not in fresh:
                 self.send(job_id, time_limit_s=limit)
                 done[job_id] = "re-sent"
         return done
