@@ -246,7 +246,9 @@ def test_too_few_poses_says_how_many(service: Any, robot_id: str, good_body: Any
     few = r.json()["id"]
     before = counts(db)
     r = client.post("/v1/jobs", json={"robot_id": robot_id, "measurement_id": few, "method": "lm"})
-    assert_problem(r, 422, ["body", "measurement_id"], "at least 9 poses")
+    # the bundled space manipulator, one marker, base frame: 23 identifiable parameters (20 DH
+    # incl. Hayati beta3/beta4 with 4 held + 3 marker offsets) need ceil(23 / 3) = 8 poses
+    assert_problem(r, 422, ["body", "measurement_id"], "23 identifiable", "at least 8 poses")
     assert counts(db) == before
     assert client.get("/v1/health").status_code == 200
 
