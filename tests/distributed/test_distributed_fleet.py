@@ -89,30 +89,32 @@ def kill_in_the_middle_of_a_job(
     *,
     pool_only: bool,
     killed: list[int],
-    timeout: float = 30.0,
+    timeout: float = 60.0,
 ) -> str:
-    """SIGKILL worker ``name`` (its main process, or only its pool process) while it runs a job
-    and return that job's id. Retried while the kill missed (the job had just finished: its
-    result was written by the killed process). Every killed pool pid is appended to ``killed``."""
+    """SIGKILL worker ``name`` (its main process, or only its pool process) in the middle of a
+    job and return that job's id. The pool process is frozen (SIGSTOP) while it runs a job and
+    the row is read again: still ``running`` on that process means the job cannot finish before
+    the kill; otherwise it just finished (SIGCONT, try the next one). The killed pool pid is
+    appended to ``killed``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         busy = rows.running_on(cluster.pool_pids(name))
         if not busy:
-            time.sleep(0.01)
+            time.sleep(0.005)
             continue
         job_id, pid = next(iter(busy.items()))
+        os.kill(pid, signal.SIGSTOP)
+        status, _, worker, _ = rows.get(job_id)
+        if status != "running" or worker is None or f":{pid}:" not in worker:
+            os.kill(pid, signal.SIGCONT)
+            continue
         if pool_only:
             os.kill(pid, signal.SIGKILL)
         else:
-            cluster.kill_worker(name)  # the pool process follows (PR_SET_PDEATHSIG)
+            cluster.kill_worker(name)  # the frozen pool process follows (PR_SET_PDEATHSIG)
         killed.append(pid)
         _wait_gone(pid)
-        status, _, _, result_pid = rows.get(job_id)
-        if not (status == "succeeded" and result_pid == pid):
-            return job_id  # killed before it could finish
-        if not pool_only:
-            cluster.start_worker(name)  # bring it back and try again
-            cluster.wait_workers(len(cluster.workers))
+        return job_id
     raise AssertionError(f"could not kill worker {name} in the middle of a job")
 
 
@@ -166,17 +168,15 @@ def test_jobs_survive_killed_workers_and_an_api_restart(
         expected = 1 + [machine_victim, process_victim].count(job_id)
         assert doc["attempts"] == expected, (job_id, doc["attempts"])
     # Exactly one attempt of each job wrote a terminal state (the pipeline logs each write that
-    # owned the row), across every worker that ever ran; a process SIGKILLed right after its
-    # write (a kill that missed) may not have logged it.
+    # owned the row), across every worker that ever ran.
     finishes: Counter[str] = Counter()
     for path in cluster.logs:
         for job_id, attempt, status in FINISHED.findall(path.read_text(errors="replace")):
             assert status == "succeeded"
             assert int(attempt) == docs[job_id]["attempts"]
             finishes[job_id] += 1
-    assert set(finishes.values()) == {1}
-    unlogged = set(jobs) - set(finishes)
-    assert all(docs[j]["result"]["job"]["worker_pid"] in killed for j in unlogged), unlogged
+    assert set(finishes) == set(jobs) and set(finishes.values()) == {1}
+    assert len(killed) == 2
     # Nothing stuck or lost: the database holds exactly these jobs, all finished; uploads kept.
     health = cluster.request("GET", "/v1/health").json()
     assert health["jobs"] == {
