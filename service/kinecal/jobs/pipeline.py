@@ -139,6 +139,21 @@ class JobSpec:
     seed: int | None
     time_limit_s: float
 
+    @classmethod
+    def from_row(cls, row: Any) -> JobSpec:
+        """The spec of a job row (``kinecal.store.models`` job)."""
+        return cls(
+            job_id=row.id,
+            robot_id=row.robot_id,
+            measurement_id=row.measurement_id,
+            validation_measurement_id=row.validation_measurement_id,
+            method=row.method,
+            error_model=row.error_model,
+            options=dict(row.options or {}),
+            seed=row.seed,
+            time_limit_s=float(row.time_limit_s),
+        )
+
 
 def build(session: Session, spec: JobSpec) -> Any:
     """Build the calibration problem of ``spec`` (robot, measurements, error model)."""
@@ -270,17 +285,7 @@ def run_job(
         row = JobRepository(session).get(job_id)
         if row is None or row.status != "running" or row.attempts != attempt:
             return "lost"
-        spec = JobSpec(
-            job_id=row.id,
-            robot_id=row.robot_id,
-            measurement_id=row.measurement_id,
-            validation_measurement_id=row.validation_measurement_id,
-            method=row.method,
-            error_model=row.error_model,
-            options=dict(row.options or {}),
-            seed=row.seed,
-            time_limit_s=float(row.time_limit_s),
-        )
+        spec = JobSpec.from_row(row)
     monitor = _Monitor(
         db,
         job_id,
@@ -302,7 +307,9 @@ def run_job(
             return "lost"
         status = "failed" if monitor.reason == "time-limit" else "canceled"
         code = "time-limit" if monitor.reason == "time-limit" else "canceled"
-        return _finish(db, spec, attempt, status, error={"code": code, "message": str(exc)})
+        # the monitor knows why it stopped the solver (the solver only knows it was stopped)
+        message = monitor.message() if monitor.stop else str(exc)
+        return _finish(db, spec, attempt, status, error={"code": code, "message": message})
     except CalibError as exc:
         error = {"code": exc.code, "message": exc.message, "errors": list(exc.errors)}
         return _finish(db, spec, attempt, "failed", error=error)

@@ -265,17 +265,7 @@ def get_job_report(job_id: str, db: DatabaseDep) -> HTMLResponse:
     from ...report import ReportContext, render_report
 
     row = _succeeded(db, job_id)
-    spec = JobSpec(
-        job_id=row.id,
-        robot_id=row.robot_id,
-        measurement_id=row.measurement_id,
-        validation_measurement_id=row.validation_measurement_id,
-        method=row.method,
-        error_model=row.error_model,
-        options=dict(row.options or {}),
-        seed=row.seed,
-        time_limit_s=row.time_limit_s,
-    )
+    spec = JobSpec.from_row(row)
     try:  # the job's inputs give the robot and the per-point errors before/after
         with db.session() as session:
             problem = build(session, spec)
