@@ -289,9 +289,11 @@ paths:
       - measurements
       summary: Create Measurement
       description: |-
-        Upload a measurement set of this robot, as JSON (units in the body) or ``text/csv``
-        (units and frame as query parameters). Immutable; the id derives from the robot and the
-        content hash, so uploading the same set again returns the same id (200).
+        Upload a measurement set of this robot, as JSON (units in the body), ``text/csv``
+        (units and frame as query parameters), or ``multipart/form-data``: a tracker export
+        (``points``: SpatialAnalyzer ASCII or a column-mapped point file) joined with the
+        controller's ``joint_log``, units and frame as form fields. Immutable; the id derives from
+        the robot and the content hash, so uploading the same set again returns the same id (200).
       operationId: create_measurement
       parameters:
       - name: robot_id
@@ -394,6 +396,46 @@ paths:
             example: |
               pose_id,joint_1,joint_2,joint_3,joint_4,joint_5,joint_6,x,y,z,sigma_mm
               p1,0,10,20,30,40,50,412.5,-80.25,-300.125,0.01
+          multipart/form-data:
+            schema:
+              type: object
+              required:
+              - format
+              - points
+              properties:
+                format:
+                  type: string
+                  enum:
+                  - points
+                  - spatial-analyzer
+                  - csv
+                  description: tracker export format of the 'points' file
+                points:
+                  type: string
+                  format: binary
+                joint_log:
+                  type: string
+                  format: binary
+                  description: 'controller log: pose id + joint values (required for ''points'' and ''spatial-analyzer'')'
+                angle_unit:
+                  type: string
+                  enum:
+                  - deg
+                  - rad
+                length_unit:
+                  type: string
+                  enum:
+                  - mm
+                  - m
+                frame:
+                  type: string
+                  enum:
+                  - tracker
+                  - base
+                options:
+                  type: string
+                  description: JSON object of importer options (delimiter, decimal, column names, uncertainty
+                    columns, ...)
   /v1/measurements/{measurement_id}:
     get:
       tags:

@@ -60,5 +60,9 @@ def test_errors_are_documented_as_problem_json() -> None:
             for response in errors.values():
                 assert list(response["content"]) == ["application/problem+json"]
     create = document["paths"]["/v1/robots/{robot_id}/measurements"]["post"]
-    assert set(create["requestBody"]["content"]) == {"application/json", "text/csv"}
+    assert set(create["requestBody"]["content"]) == {
+        "application/json",
+        "text/csv",
+        "multipart/form-data",
+    }
     assert "413" in create["responses"]

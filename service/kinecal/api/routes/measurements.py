@@ -166,6 +166,72 @@ def _csv_located() -> Iterator[None]:
         raise
 
 
+#: Form fields of a ``multipart/form-data`` tracker-export upload.
+IMPORT_FIELDS = ("format", "points", "joint_log", "angle_unit", "length_unit", "frame", "options")
+
+
+def measurements_from_import(model: RobotModel, fields: dict[str, Any]) -> MeasurementSet:
+    """A tracker export (``points`` file, format ``points`` | ``spatial-analyzer`` | ``csv``)
+    joined with the controller's ``joint_log`` file, through the core's importers."""
+    import json
+
+    from ...calib.importers import import_measurements
+
+    unknown = sorted(set(fields) - set(IMPORT_FIELDS))
+    if unknown:
+        raise InvalidInput(
+            f"unknown form fields {unknown}; expected {list(IMPORT_FIELDS)}",
+            loc=["body", unknown[0]],
+        )
+    fmt = fields.get("format")
+    if not isinstance(fmt, str) or not fmt:
+        raise InvalidInput(
+            "form field 'format' is required: 'points', 'spatial-analyzer' or 'csv'",
+            loc=["body", "format"],
+        )
+    points = fields.get("points")
+    if not isinstance(points, bytes):
+        raise InvalidInput(
+            "form field 'points' (the tracker export file) is required", loc=["body", "points"]
+        )
+    options: dict[str, Any] = {}
+    raw_options = fields.get("options")
+    if raw_options:
+        try:
+            parsed = json.loads(raw_options)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InvalidInput(
+                f"form field 'options' is not JSON: {exc}", loc=["body", "options"]
+            ) from None
+        if not isinstance(parsed, dict):
+            raise InvalidInput(
+                "form field 'options' must be a JSON object of importer options",
+                loc=["body", "options"],
+            )
+        options.update(parsed)
+    for key in ("angle_unit", "length_unit", "frame"):
+        value = fields.get(key)
+        if isinstance(value, bytes):
+            value = value.decode("utf-8", "replace")
+        if value:
+            options[key] = value
+    joint_log = fields.get("joint_log")
+    if joint_log is not None:
+        options["joint_log"] = joint_log
+    if fmt == "csv":
+        options.setdefault("frame", "base")
+    try:
+        return import_measurements(
+            fmt, points, joint_names=model.joint_names, joint_kinds=model.kinds, **options
+        )
+    except CalibError as exc:
+        exc.errors = tuple(
+            {**item, "loc": ["body", *item.get("loc", [])]}
+            for item in (exc.errors or ({"loc": [], "msg": exc.message},))
+        )
+        raise
+
+
 def _store(db: Database, robot_id: str, ms: MeasurementSet) -> tuple[MeasurementRow, bool]:
     sha = ms.sha256()
     ident = hashlib.sha256(f"{robot_id}\0{sha}".encode()).hexdigest()[:24]
@@ -191,6 +257,7 @@ def _create(
     angle_unit: str | None,
     length_unit: str | None,
     frame: str | None,
+    form: dict[str, Any] | None = None,
 ) -> JSONResponse:
     try:
         with db.session() as session:
@@ -222,10 +289,19 @@ def _create(
                 f"the CSV body is not UTF-8 text (byte {exc.start})", loc=["body"]
             ) from None
         ms = measurements_from_csv(model, text, angle_unit, length_unit, frame)
+    elif content_type == "multipart/form-data" and form is not None:
+        if angle_unit or length_unit or frame:
+            raise InvalidInput(
+                "a form upload gives angle_unit, length_unit and frame as form fields, not as "
+                "query parameters",
+                loc=["query"],
+            )
+        ms = measurements_from_import(model, form)
     else:
         raise ApiError(
             415,
-            f"unsupported content type {content_type!r}: send application/json or text/csv",
+            f"unsupported content type {content_type!r}: send application/json, text/csv or"
+            " multipart/form-data (tracker export + joint log)",
             code="unsupported-media-type",
             loc=["header", "content-type"],
         )
@@ -257,6 +333,34 @@ def _create(
                     "schema": {"type": "string"},
                     "example": CSV_EXAMPLE,
                 },
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "required": ["format", "points"],
+                        "properties": {
+                            "format": {
+                                "type": "string",
+                                "enum": ["points", "spatial-analyzer", "csv"],
+                                "description": "tracker export format of the 'points' file",
+                            },
+                            "points": {"type": "string", "format": "binary"},
+                            "joint_log": {
+                                "type": "string",
+                                "format": "binary",
+                                "description": "controller log: pose id + joint values"
+                                " (required for 'points' and 'spatial-analyzer')",
+                            },
+                            "angle_unit": {"type": "string", "enum": ["deg", "rad"]},
+                            "length_unit": {"type": "string", "enum": ["mm", "m"]},
+                            "frame": {"type": "string", "enum": ["tracker", "base"]},
+                            "options": {
+                                "type": "string",
+                                "description": "JSON object of importer options (delimiter,"
+                                " decimal, column names, uncertainty columns, ...)",
+                            },
+                        },
+                    }
+                },
             },
         }
     },
@@ -269,14 +373,37 @@ async def create_measurement(
     length_unit: Annotated[LengthUnit | None, Query(description="CSV uploads: m | mm.")] = None,
     frame: Annotated[Frame | None, Query(description="CSV uploads: base | tracker.")] = None,
 ) -> JSONResponse:
-    """Upload a measurement set of this robot, as JSON (units in the body) or ``text/csv``
-    (units and frame as query parameters). Immutable; the id derives from the robot and the
-    content hash, so uploading the same set again returns the same id (200)."""
+    """Upload a measurement set of this robot, as JSON (units in the body), ``text/csv``
+    (units and frame as query parameters), or ``multipart/form-data``: a tracker export
+    (``points``: SpatialAnalyzer ASCII or a column-mapped point file) joined with the
+    controller's ``joint_log``, units and frame as form fields. Immutable; the id derives from
+    the robot and the content hash, so uploading the same set again returns the same id (200)."""
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     raw = await request.body()
+    form: dict[str, Any] | None = None
+    if content_type == "multipart/form-data":
+        form = await _read_form(request)
     return await run_in_threadpool(
-        _create, db, robot_id, content_type, raw, angle_unit, length_unit, frame
+        _create, db, robot_id, content_type, raw, angle_unit, length_unit, frame, form
     )
+
+
+async def _read_form(request: Request) -> dict[str, Any]:
+    """The form fields: files as bytes, plain fields as str; a malformed form is a 422."""
+    try:
+        data = await request.form()
+    except Exception as exc:  # python-multipart raises its own parse errors
+        raise InvalidInput(f"malformed multipart form: {exc}", loc=["body"]) from None
+    fields: dict[str, Any] = {}
+    for key, value in data.multi_items():
+        if key in fields:
+            raise InvalidInput(f"form field {key!r} given twice", loc=["body", key])
+        if isinstance(value, str):
+            fields[key] = value
+        else:
+            fields[key] = await value.read()
+    await data.close()
+    return fields
 
 
 @router.get(

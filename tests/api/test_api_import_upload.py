@@ -1,0 +1,131 @@
+"""Tracker exports + joint logs uploaded as multipart forms (the importers of issue 7)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from kinecal.api import create_app
+from kinecal.settings import Settings
+
+JOINT_LOG = """\
+# controller log, degrees
+pose_id;joint_1;joint_2;joint_3;joint_4;joint_5;joint_6
+P001;10.5;-20;30;0;45;90
+P002;0;0;0;0;0;0
+P003;-10;15.25;-5;12;-30;180
+"""
+
+SA_EXPORT = """\
+// SpatialAnalyzer ASCII export, units mm
+// Collection Group Target X Y Z
+Cell P001 SMR1   1000.125  -250.5  800.0
+Cell P001 SMR2   1010.125  -250.5  800.0
+Cell P002 SMR1   0.0 0.0 0.0
+Cell P002 SMR2   1011.0 -251.0 801.5
+Cell P003 SMR2   999.0 -249.0 799.0
+Cell P003 SMR1   990.0 -240.0 790.0
+"""
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    path = tmp_path_factory.mktemp("api-import") / "kinecal.db"
+    with TestClient(create_app(Settings(database_url=f"sqlite:///{path}", workers=1))) as c:
+        yield c
+
+
+def upload(client: TestClient, data: dict[str, str], files: dict[str, Any]) -> Any:
+    return client.post("/v1/robots/abb-irb120/measurements", data=data, files=files)
+
+
+def test_spatial_analyzer_export_with_joint_log(client: TestClient) -> None:
+    r = upload(
+        client,
+        {"format": "spatial-analyzer", "angle_unit": "deg", "length_unit": "mm"},
+        {"points": ("sa.txt", SA_EXPORT), "joint_log": ("log.csv", JOINT_LOG)},
+    )
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert body["n_poses"] == 3 and body["n_markers"] == 2
+    assert any("P002" in w for w in body["warnings"])  # the lost beam (zeros) is said
+    got = client.get(f"/v1/measurements/{body['id']}").json()
+    assert got["frame"] == "tracker"
+    # the same upload again is the same immutable set
+    again = upload(
+        client,
+        {"format": "spatial-analyzer", "angle_unit": "deg", "length_unit": "mm"},
+        {"points": ("sa.txt", SA_EXPORT), "joint_log": ("log.csv", JOINT_LOG)},
+    )
+    assert again.status_code == 200 and again.json()["id"] == body["id"]
+
+
+def test_column_mapped_points_with_options(client: TestClient) -> None:
+    points = "Group;Point;X [mm];Y [mm];Z [mm]\n" + "".join(
+        f"P00{i};SMR1;{1000 + i},5;-250;800\n" for i in (1, 2, 3)
+    )
+    options = {"delimiter": ";", "decimal": ",", "pose": "Group", "marker": "Point"}
+    r = upload(
+        client,
+        {"format": "points", "angle_unit": "deg", "options": json.dumps(options)},
+        {"points": ("leica.csv", points), "joint_log": ("log.csv", JOINT_LOG)},
+    )
+    assert r.status_code == 201, r.text
+    assert r.json()["n_poses"] == 3 and r.json()["n_markers"] == 1
+
+
+def _problem(r: Any, loc_start: list[Any], word: str) -> None:
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    body = r.json()
+    assert any(e["loc"][: len(loc_start)] == loc_start for e in body["errors"]), body
+    assert word in (body["detail"] + " ".join(e["msg"] for e in body["errors"]))
+
+
+def test_bad_form_uploads_are_clear_422s(client: TestClient) -> None:
+    files = {"points": ("sa.txt", SA_EXPORT), "joint_log": ("log.csv", JOINT_LOG)}
+    _problem(upload(client, {"angle_unit": "deg"}, files), ["body", "format"], "format")
+    _problem(
+        upload(client, {"format": "xls", "angle_unit": "deg"}, files),
+        ["body", "format"],
+        "unknown measurement format",
+    )
+    _problem(
+        upload(
+            client,
+            {"format": "spatial-analyzer", "angle_unit": "deg", "length_unit": "mm"},
+            {"points": ("sa.txt", SA_EXPORT)},
+        ),
+        ["body", "joint_log"],
+        "joint log",
+    )
+    _problem(
+        upload(client, {"format": "spatial-analyzer", "length_unit": "mm"}, files),
+        ["body"],
+        "angle",
+    )
+    _problem(
+        upload(client, {"format": "points", "angle_unit": "deg", "options": "{not json"}, files),
+        ["body", "options"],
+        "not JSON",
+    )
+    _problem(
+        upload(client, {"format": "points", "angle_unit": "deg", "colour": "red"}, files),
+        ["body", "colour"],
+        "unknown form fields",
+    )
+    unpartnered = JOINT_LOG + "P004;1;2;3;4;5;6\n"
+    _problem(
+        upload(
+            client,
+            {"format": "spatial-analyzer", "angle_unit": "deg", "length_unit": "mm"},
+            {"points": ("sa.txt", SA_EXPORT), "joint_log": ("log.csv", unpartnered)},
+        ),
+        ["body"],
+        "P004",
+    )
+    assert client.get("/v1/health").status_code == 200
