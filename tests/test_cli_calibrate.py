@@ -205,3 +205,61 @@ def test_simulate_then_calibrate_round_trip(tmp_path, capsys):
     # σ = 0.02 mm: validation mean at the noise level (≈ 1.6 σ = 0.032 mm)
     assert doc["statistics"]["validation"]["after"]["mean_mm"] <= 0.045
     assert doc["statistics"]["validation"]["before"]["mean_mm"] > 0.5
+
+
+def test_robust_calibration_flags_exactly_the_injected_blunders(tmp_path, capsys):
+    """3 blunders of 5 mm in 50 poses (σ = 0.02 mm): --robust names exactly those poses and
+    fits the rest to the noise; the plain fit is pulled far off."""
+    train, truth = tmp_path / "train.csv", tmp_path / "truth.json"
+    common = ["--angle-unit", "deg", "--length-unit", "mm"]
+    assert (
+        main(
+            [
+                "simulate",
+                "--robot",
+                "abb-irb120",
+                "--poses",
+                "50",
+                "--sigma-mm",
+                "0.02",
+                "--outlier-fraction",
+                "0.06",
+                "--outlier-size-mm",
+                "5",
+                "--seed",
+                "3",
+                "--out",
+                str(train),
+                "--truth-out",
+                str(truth),
+                *common,
+            ]
+        )
+        == 0
+    )
+    injected = json.loads(truth.read_text())["outlier_pose_ids"]
+    assert len(injected) == 3
+    robust, plain = tmp_path / "robust.json", tmp_path / "plain.json"
+    args = [
+        "calibrate",
+        "--robot",
+        "abb-irb120",
+        "--measurements",
+        str(train),
+        "--method",
+        "lm",
+        "--frame",
+        "base",
+        *common,
+    ]
+    assert main([*args, "--robust", "--out", str(robust)]) == 0
+    assert main([*args, "--out", str(plain)]) == 0
+    r = json.loads(robust.read_text())
+    flagged = sorted(p["pose_id"] for p in r["robust"]["outlier_poses"])
+    assert flagged == sorted(injected)
+    assert all(4.0 < p["error_mm"] < 6.0 for p in r["robust"]["outlier_poses"])
+    inliers = r["robust"]["inliers"]
+    assert inliers["count"] == 47 and inliers["mean_mm"] < 0.05  # noise norm ≈ 1.6σ = 0.032 mm
+    p = json.loads(plain.read_text())
+    assert p["statistics"]["train"]["after"]["mean_mm"] > 10 * inliers["mean_mm"]
+    assert "outlier poses" in capsys.readouterr().out

@@ -67,6 +67,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--out", type=Path, help="result JSON (default: stdout)")
     p.add_argument("--progress", action="store_true", help="print every iteration on stderr")
     p.add_argument(
+        "--robust",
+        action="store_true",
+        help="robust fit: soft-L1 loss, then outlier flags (studentised error > 5 robust scales)"
+        " with re-weighting and re-admission; flagged poses and points are reported",
+    )
+    p.add_argument(
         "--report", type=Path, help="also write the self-contained HTML report (e.g. out.html)"
     )
     p.set_defaults(handler=cmd_calibrate)
@@ -191,14 +197,33 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     def progress(phase: str, iteration: int, cost: float) -> None:
         print(f"{phase:>4} {iteration:5d} cost {cost:.6g}", file=sys.stderr)
 
-    result = solve(
-        problem,
-        args.method,
-        _options(args.options),
-        progress=progress if args.progress else None,
-        seed=args.seed,
-    )
+    robust_doc: dict[str, Any] | None = None
+    flagged = ""
+    if args.robust:
+        from ..calib.robust import RobustOptions, robust_fit
+
+        fit = robust_fit(
+            problem,
+            RobustOptions(
+                method=args.method, solver_options=_options(args.options), seed=args.seed
+            ),
+            progress=progress if args.progress else None,
+        )
+        result = fit.result
+        robust_doc = fit.to_json()
+        poses = [f"{p.pose_id} ({p.error * 1e3:.3f} mm)" for p in fit.outlier_poses]
+        flagged = "; outlier poses: " + (", ".join(poses) if poses else "none")
+    else:
+        result = solve(
+            problem,
+            args.method,
+            _options(args.options),
+            progress=progress if args.progress else None,
+            seed=args.seed,
+        )
     doc = result.to_json()
+    if robust_doc is not None:
+        doc["robust"] = robust_doc
     doc["robot"] = model.name
     doc["error_model"] = kind
     text = json.dumps(doc, indent=2, allow_nan=False)
@@ -213,7 +238,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"{st.validation_after.mean * 1e3:.4f} mm"
         )
     summary += f"; {len(result.free_names)} of {len(result.parameters)} parameters free"
-    summary += f"; {result.timing_s * 1e3:.1f} ms"
+    summary += f"; {result.timing_s * 1e3:.1f} ms{flagged}"
     if args.out:
         args.out.write_text(text + "\n", encoding="utf-8")
         print(summary)
@@ -271,7 +296,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     }
     units = {"length_unit": args.length_unit, "angle_unit": args.angle_unit}
     q = model.random_configurations(args.poses + args.validation_poses, rng)
-    train = sim.simulate_measurements(
+    campaign = sim.simulate(
         truth,
         q[: args.poses],
         rng=rng,
@@ -279,6 +304,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         outlier_size=args.outlier_size_mm * 1e-3,
         **common,
     )
+    train = campaign.measurements
     args.out.write_text(train.to_csv(**units), encoding="utf-8")
     print(
         f"wrote {args.out} ({args.poses} poses, {len(train.markers)} marker(s), "
@@ -297,6 +323,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             "angle_error_deg": args.angle_error_deg,
             "T_tracker_base_mm": [[*row[:3], row[3] * 1e3] for row in T.tolist()],
             "markers_mm": (markers * 1e3).tolist(),
+            "outlier_pose_ids": [train.pose_ids[i] for i in campaign.outlier_poses],
             "dh": None
             if truth.dh is None
             else truth.dh.to_dict(length_unit="mm", angle_unit="deg"),
