@@ -377,6 +377,14 @@ def _resolve_length_unit(
     return length_scale(given, loc=[table.source, "length_unit"])
 
 
+def _optional_column(table: Table, name: ColumnSpec, default: str, *, role: str) -> int | None:
+    """Index of column ``name``; None when ``name`` is the default name and a header without
+    it is present (the column is optional under its default name, required under any other)."""
+    if name == default and table.header is not None and not table.has_column(default):
+        return None
+    return table.column(name, role=role)[0]
+
+
 def _number(table: Table, r: int, c: int, role: str) -> float | None:
     """Cell as float; None when empty / NaN-like; an InvalidInput naming line and column."""
     row = table.rows[r]
@@ -497,24 +505,11 @@ def _points_from_table(
     scale = _resolve_length_unit(table, [u for _, u in xyz_cols], length_unit, role="x/y/z")
     pose_col = None
     if columns.pose is not None:
-        if (
-            columns.pose == "pose_id"
-            and table.header is not None
-            and not table.has_column("pose_id")
-        ):
-            pose_col = None  # default name absent: join by row order
-        else:
-            pose_col = table.column(columns.pose, role="pose")[0]
+        # default name absent: join by row order
+        pose_col = _optional_column(table, columns.pose, "pose_id", role="pose")
     marker_col = None
     if columns.marker is not None:
-        if (
-            columns.marker == "marker"
-            and table.header is not None
-            and not table.has_column("marker")
-        ):
-            marker_col = None
-        else:
-            marker_col = table.column(columns.marker, role="marker")[0]
+        marker_col = _optional_column(table, columns.marker, "marker", role="marker")
     name_col = None
     pattern = None
     if columns.name is not None or columns.name_pattern is not None:
@@ -707,14 +702,7 @@ def read_joint_log(
             scales.append(angle_scale(header or angle_unit, loc=[source, "angle_unit"]))
     pose_col = None
     if columns.pose is not None:
-        if (
-            columns.pose == "pose_id"
-            and table.header is not None
-            and not table.has_column("pose_id")
-        ):
-            pose_col = None
-        else:
-            pose_col = table.column(columns.pose, role="pose")[0]
+        pose_col = _optional_column(table, columns.pose, "pose_id", role="pose")
     q = np.empty((len(table.rows), len(joint_names)))
     ids: list[str] = []
     for r, row in enumerate(table.rows):
