@@ -21,6 +21,8 @@ from .schemas import (
 )
 
 if TYPE_CHECKING:
+    from sqlalchemy import Row
+
     from ..calib.model import RobotModel
 
 T = TypeVar("T")
@@ -123,7 +125,9 @@ def job_links(job_id: str) -> dict[str, str]:
     }
 
 
-def job_public(row: JobRow, *, with_result: bool = True) -> JobPublic:
+def job_public(row: JobRow | Row[Any], *, with_result: bool = True) -> JobPublic:
+    """The public job; ``row`` is a :class:`JobRow` or a column row with the same attribute
+    names (``JobRepository.get_state``)."""
     error = JobError(**row.error) if row.error else None
     return JobPublic(
         id=row.id,

@@ -172,15 +172,15 @@ def get_job(job_id: str, db: DatabaseDep, request: Request) -> Response:
     if body is None:
         with db.session() as session:
             repo = JobRepository(session)
-            row = repo.get_state(job_id)
-            if row is None:
+            state = repo.get_state(job_id)
+            if state is None:
                 raise not_found("job", job_id, loc=["path", "job_id"])
-            if row.status in TERMINAL_STATUSES:
+            if state.status in TERMINAL_STATUSES:
                 row = repo.get(job_id)
                 assert row is not None
                 document = job_document(row)
-            else:
-                document = job_public(row, with_result=False).model_dump(mode="json")
+            else:  # the column row has JobRow's attribute names
+                document = job_public(state, with_result=False).model_dump(mode="json")
         body = json.dumps(document, separators=(",", ":")).encode()
         if document["status"] in TERMINAL_STATUSES:
             cache.put(job_id, body)  # a job that ended never changes again
