@@ -318,9 +318,11 @@ class LocalRunner:
                 workers=list(dead),
                 reason="the worker process died while running the job",
             )
+        halted = self._halt.is_set()
         for name, process in dead.items():
-            log.warning("worker %s exited with code %s; restarting", name, process.returncode)
-        if self._halt.is_set():
+            what = "the service is stopping" if halted else "restarting"
+            log.warning("worker %s exited with code %s; %s", name, process.returncode, what)
+        if halted:
             return
         for _ in dead:
             self._spawn()
