@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PYTEST_ARGS ?=
 
-.PHONY: install serve robots test lint openapi bench clean
+.PHONY: install serve robots test lint test-tools clean
 
 $(BIN)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
@@ -26,7 +26,19 @@ lint: $(BIN)/.installed
 	$(BIN)/ruff format --check service tests bench
 	$(BIN)/mypy
 
-test: lint
+# tools the tests drive as a person would: headless Chromium (report test), curl and jq (the
+# README walkthrough). Debian's packages, installed with apt when missing; nothing downloads a
+# browser of its own.
+TEST_TOOLS := chromium curl jq
+test-tools:
+	@missing=""; for t in $(TEST_TOOLS); do command -v $$t >/dev/null 2>&1 || missing="$$missing $$t"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	fi
+
+test: lint test-tools
 	$(BIN)/pytest $(PYTEST_ARGS)
 
 clean:
