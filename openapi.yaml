@@ -925,6 +925,12 @@ components:
           type: object
           title: Options
           description: Options of the method.
+        robust:
+          type: boolean
+          title: Robust
+          description: 'Robust fit: soft-L1 loss, then outlier poses and points flagged (studentised error
+            above 5 robust scales), re-weighted and re-admitted when they fit; the flags are in result.robust.'
+          default: false
         seed:
           anyOf:
           - type: integer
@@ -1047,6 +1053,9 @@ components:
           additionalProperties: true
           type: object
           title: Options
+        robust:
+          type: boolean
+          title: Robust
         seed:
           anyOf:
           - type: integer
@@ -1109,6 +1118,7 @@ components:
       - method
       - error_model
       - options
+      - robust
       - seed
       - time_limit_s
       - attempts

@@ -129,3 +129,59 @@ def test_bad_form_uploads_are_clear_422s(client: TestClient) -> None:
         "P004",
     )
     assert client.get("/v1/health").status_code == 200
+
+
+def test_robust_job_flags_the_blunders(client: TestClient) -> None:
+    """A job with ``robust: true`` on 50 simulated poses with 3 blunders of 5 mm (σ = 0.02 mm):
+    the result names exactly those poses, and the inliers fit to the noise."""
+    import time
+
+    import numpy as np
+
+    from kinecal.calib import robots, simulate
+
+    model = robots.load("abb-irb120")
+    rng = np.random.default_rng(7)
+    truth = simulate.perturb_model(model, rng)
+    q = model.random_configurations(50, rng)
+    campaign = simulate.simulate(truth, q, rng=rng, sigma=2e-5, outliers=[4, 17, 33])
+    ms = campaign.measurements
+    r = client.post(
+        "/v1/robots/abb-irb120/measurements?angle_unit=rad&length_unit=m&frame=base",
+        content=ms.to_csv(length_unit="m", angle_unit="rad"),
+        headers={"content-type": "text/csv"},
+    )
+    assert r.status_code == 201, r.text
+    mid = r.json()["id"]
+    ids = {}
+    for robust in (True, False):
+        r = client.post(
+            "/v1/jobs",
+            json={
+                "robot_id": "abb-irb120",
+                "measurement_id": mid,
+                "method": "lm",
+                "robust": robust,
+            },
+        )
+        assert r.status_code == 202, r.text
+        assert r.json()["robust"] is robust
+        ids[robust] = r.json()["id"]
+    done = {}
+    deadline = time.monotonic() + 60
+    while len(done) < 2 and time.monotonic() < deadline:
+        for robust, jid in ids.items():
+            body = client.get(f"/v1/jobs/{jid}").json()
+            if body["status"] in ("succeeded", "failed", "canceled"):
+                done[robust] = body
+        time.sleep(0.1)
+    assert done[True]["status"] == "succeeded", done[True].get("error")
+    flags = done[True]["result"]["robust"]
+    assert sorted(p["pose_id"] for p in flags["outlier_poses"]) == sorted(
+        ms.pose_ids[i] for i in (4, 17, 33)
+    )
+    assert flags["inliers"]["count"] == 47 and flags["inliers"]["mean_mm"] < 0.05
+    assert done[False]["status"] == "succeeded"
+    assert "robust" not in done[False]["result"]
+    plain = done[False]["result"]["statistics"]["train"]["after"]["mean_mm"]
+    assert plain > 10 * flags["inliers"]["mean_mm"]

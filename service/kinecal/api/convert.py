@@ -138,6 +138,7 @@ def job_public(row: JobRow | Row[Any], *, with_result: bool = True) -> JobPublic
         method=row.method,
         error_model=row.error_model,
         options=dict(row.options or {}),
+        robust=bool(row.robust),
         seed=row.seed,
         time_limit_s=row.time_limit_s,
         attempts=row.attempts,

@@ -233,6 +233,12 @@ class JobCreate(_Strict):
         default=None, description="Default: dh for DH robots, joint-placement otherwise."
     )
     options: dict[str, Any] = Field(default_factory=dict, description="Options of the method.")
+    robust: bool = Field(
+        default=False,
+        description="Robust fit: soft-L1 loss, then outlier poses and points flagged (studentised"
+        " error above 5 robust scales), re-weighted and re-admitted when they fit; the flags are"
+        " in result.robust.",
+    )
     seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     time_limit_s: PositiveFinite | None = Field(
         default=None, description="Wall-clock limit, s (default and cap: the service's)."
@@ -262,6 +268,7 @@ class JobPublic(BaseModel):
     method: str
     error_model: str
     options: dict[str, Any]
+    robust: bool
     seed: int | None
     time_limit_s: float
     attempts: int

@@ -138,6 +138,7 @@ class JobSpec:
     options: dict[str, Any]
     seed: int | None
     time_limit_s: float
+    robust: bool = False
 
     @classmethod
     def from_row(cls, row: Any) -> JobSpec:
@@ -152,6 +153,7 @@ class JobSpec:
             options=dict(row.options or {}),
             seed=row.seed,
             time_limit_s=float(row.time_limit_s),
+            robust=bool(row.robust),
         )
 
 
@@ -299,7 +301,7 @@ def run_job(
         monitor.phase("loading")
         with db.session() as session:
             problem = build(session, spec)
-        result, urdf, dh, check = _solve_and_export(problem, spec, monitor)
+        result, urdf, dh, check, robust = _solve_and_export(problem, spec, monitor)
     except Canceled as exc:
         if monitor.reason == "lost":
             # the supervisor is gone: leave the job running, a restart re-queues it
@@ -333,6 +335,8 @@ def run_job(
         }
         return _finish(db, spec, attempt, "failed", error=error)
     document = dict(result.to_json())
+    if robust is not None:
+        document["robust"] = robust
     document["export_check"] = check
     document["registration"] = {
         "T_tracker_base": json_safe(result.T_tracker_base),
@@ -362,21 +366,33 @@ def run_job(
 
 def _solve_and_export(
     problem: Any, spec: JobSpec, monitor: _Monitor
-) -> tuple[Any, str, dict[str, Any] | None, dict[str, Any]]:
+) -> tuple[Any, str, dict[str, Any] | None, dict[str, Any], dict[str, Any] | None]:
     import numpy as np
 
     from ..calib import export
     from ..calib.identify import options_from_dict, solve
 
     options = options_from_dict(spec.method, spec.options)
-    result = solve(
-        problem,
-        spec.method,
-        options,
-        progress=monitor.progress,
-        cancel=monitor.cancel,
-        seed=spec.seed,
-    )
+    robust: dict[str, Any] | None = None
+    if spec.robust:
+        from ..calib.robust import RobustOptions, robust_fit
+
+        fit = robust_fit(
+            problem,
+            RobustOptions(method=spec.method, solver_options=options, seed=spec.seed),
+            progress=monitor.progress,
+            cancel=monitor.cancel,
+        )
+        result, robust = fit.result, fit.to_json()
+    else:
+        result = solve(
+            problem,
+            spec.method,
+            options,
+            progress=monitor.progress,
+            cancel=monitor.cancel,
+            seed=spec.seed,
+        )
     monitor.phase("export")
     model = result.corrected_model
     offsets = np.asarray(result.marker_offsets, dtype=float).reshape(-1, 3)
@@ -401,6 +417,7 @@ def _solve_and_export(
             "tolerance_m": check.tolerance_m,
             "passed": bool(check.passed),
         },
+        robust,
     )
 
 

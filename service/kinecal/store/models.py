@@ -10,7 +10,18 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    false,
+)
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 from sqlalchemy.types import TypeDecorator
@@ -121,6 +132,8 @@ class JobRow(Base):
     time_limit_s: Mapped[float] = mapped_column(Float)
     status: Mapped[str] = mapped_column(String(16), default="queued")
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: robust fit (outlier flags with re-admission) instead of a plain solve
+    robust: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     #: Number of times a worker started this job (a crash re-queue increments it).
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     #: Who runs the current attempt (``host:pid``), while running.

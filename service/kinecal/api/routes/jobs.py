@@ -125,6 +125,7 @@ def create_job(
         method=body.method,
         error_model=error_model,
         options=dict(body.options),
+        robust=body.robust,
         seed=body.seed,
         time_limit_s=time_limit,
         status="queued",
