@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _robots import prismatic_robot
 
 from kinecal.calib import robots
-from kinecal.calib.dh import DHTable
 from kinecal.calib.errors import InvalidInput
 from kinecal.calib.ik import (
     BatchedChain,
@@ -17,7 +17,6 @@ from kinecal.calib.ik import (
     reference_manipulability,
     solve_positions,
 )
-from kinecal.calib.model import RobotModel
 
 P_TOOL = np.array([0.015, 0.15, -0.02])
 
@@ -25,47 +24,6 @@ P_TOOL = np.array([0.015, 0.15, -0.02])
 @pytest.fixture(scope="module")
 def space():
     return robots.load("space-manipulator")
-
-
-def _prismatic_robot() -> RobotModel:
-    table = DHTable.from_dict(
-        {
-            "name": "rpr",
-            "convention": "standard",
-            "length_unit": "mm",
-            "angle_unit": "deg",
-            "joints": [
-                {
-                    "theta": 0,
-                    "d": 300,
-                    "a": 0,
-                    "alpha": -90,
-                    "type": "revolute",
-                    "lower": -170,
-                    "upper": 170,
-                },
-                {
-                    "theta": 0,
-                    "d": 100,
-                    "a": 0,
-                    "alpha": 90,
-                    "type": "prismatic",
-                    "lower": 0,
-                    "upper": 400,
-                },
-                {
-                    "theta": 0,
-                    "d": 50,
-                    "a": 200,
-                    "alpha": 0,
-                    "type": "revolute",
-                    "lower": -170,
-                    "upper": 170,
-                },
-            ],
-        }
-    )
-    return RobotModel.from_dh(table)
 
 
 @pytest.mark.parametrize("name", ["space-manipulator", "ur10", "panda", "abb-irb120"])
@@ -78,7 +36,7 @@ def test_batched_chain_matches_pinocchio(name):
 
 
 def test_batched_chain_prismatic_matches_pinocchio():
-    model = _prismatic_robot()
+    model = prismatic_robot()
     assert "prismatic" in model.kinds
     q = model.random_configurations(15, np.random.default_rng(4))
     p, J = BatchedChain(model).evaluate(q, P_TOOL)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from _robots import prismatic_robot
 
 from kinecal.calib import robots
 from kinecal.calib.errors import InvalidInput
@@ -495,47 +496,7 @@ def test_observability_configurations_beat_manipulability(space, paper_plan):
 
 
 def test_prismatic_joint_values_use_the_length_unit():
-    from kinecal.calib.dh import DHTable
-    from kinecal.calib.model import RobotModel
-
-    table = DHTable.from_dict(
-        {
-            "name": "rpr",
-            "convention": "standard",
-            "length_unit": "mm",
-            "angle_unit": "deg",
-            "joints": [
-                {
-                    "theta": 0,
-                    "d": 300,
-                    "a": 0,
-                    "alpha": -90,
-                    "type": "revolute",
-                    "lower": -170,
-                    "upper": 170,
-                },
-                {
-                    "theta": 0,
-                    "d": 100,
-                    "a": 0,
-                    "alpha": 90,
-                    "type": "prismatic",
-                    "lower": 0,
-                    "upper": 400,
-                },
-                {
-                    "theta": 0,
-                    "d": 50,
-                    "a": 200,
-                    "alpha": 0,
-                    "type": "revolute",
-                    "lower": -170,
-                    "upper": 170,
-                },
-            ],
-        }
-    )
-    model = RobotModel.from_dh(table)
+    model = prismatic_robot()
     plan = build_plan(model, PlanOptions(strategy="random", points=20, validation=0))
     q = plan.q("train")
     row = plan.to_csv("deg", length_unit="mm").splitlines()[1].split(",")
