@@ -18,7 +18,7 @@ from ...calib.errors import CalibError, InvalidInput, UnitError, UnknownRobot
 from ...calib.units import angle_scale, length_scale
 from ...jobs.pipeline import RobotNotFound, load_robot
 from ...store import Database, MeasurementRepository, MeasurementRow
-from ..convert import measurement_public
+from ..convert import located, measurement_public
 from ..deps import DatabaseDep
 from ..errors import ApiError, not_found
 from ..schemas import AngleUnit, Frame, LengthUnit, MeasurementCreate, MeasurementPublic
@@ -220,16 +220,10 @@ def measurements_from_import(model: RobotModel, fields: dict[str, Any]) -> Measu
         options["joint_log"] = joint_log
     if fmt == "csv":
         options.setdefault("frame", "base")
-    try:
+    with located("body"):  # the importers' locations are the form's
         return import_measurements(
             fmt, points, joint_names=model.joint_names, joint_kinds=model.kinds, **options
         )
-    except CalibError as exc:
-        exc.errors = tuple(
-            {**item, "loc": ["body", *item.get("loc", [])]}
-            for item in (exc.errors or ({"loc": [], "msg": exc.message},))
-        )
-        raise
 
 
 def _store(db: Database, robot_id: str, ms: MeasurementSet) -> tuple[MeasurementRow, bool]:
