@@ -65,21 +65,75 @@ class Rows:
         pid = result["job"]["worker_pid"] if result else None
         return str(status), int(attempts), worker, pid
 
+    def wait_sessions_closed(self, client_ports: set[int], timeout: float = 30.0) -> None:
+        """Until the server has no session left from these client TCP ports (the sessions of a
+        killed process end once the server has applied what it had sent)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.engine.connect() as connection:
+                ports = set(
+                    connection.execute(
+                        text("SELECT client_port FROM pg_stat_activity WHERE client_port > 0")
+                    ).scalars()
+                )
+            if not ports & client_ports:
+                return
+            time.sleep(0.01)
+        raise AssertionError(f"database sessions of ports {client_ports} still open")
+
     def close(self) -> None:
         self.engine.dispose()
+
+
+def _state(pid: int) -> str | None:
+    """The process state letter of ``/proc/<pid>/stat`` (None once it is gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return None
 
 
 def _wait_gone(pid: int, timeout: float = 10.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        try:
-            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            return
-        if state in ("Z", "X"):
+        if _state(pid) in (None, "Z", "X"):
             return
         time.sleep(0.005)
     raise AssertionError(f"process {pid} survived SIGKILL")
+
+
+def _wait_stopped(pid: int, timeout: float = 10.0) -> None:
+    """Until SIGSTOP has taken effect (``kill`` returns before the target stops)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if _state(pid) in ("T", "t", None, "Z", "X"):
+            return
+        time.sleep(0.001)
+    raise AssertionError(f"process {pid} did not stop")
+
+
+def _tcp_client_ports(pid: int) -> set[int]:
+    """Local ports of the TCP sockets process ``pid`` holds (its database connections among
+    them), from ``/proc/<pid>/fd`` and ``/proc/<pid>/net/tcp{,6}``."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    ports = set()
+    for table in ("tcp", "tcp6"):
+        try:
+            lines = Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if fields[9] in inodes:
+                ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+    return ports
 
 
 def kill_in_the_middle_of_a_job(
@@ -92,10 +146,15 @@ def kill_in_the_middle_of_a_job(
     timeout: float = 60.0,
 ) -> str:
     """SIGKILL worker ``name`` (its main process, or only its pool process) in the middle of a
-    job and return that job's id. The pool process is frozen (SIGSTOP) while it runs a job and
-    the row is read again: still ``running`` on that process means the job cannot finish before
-    the kill; otherwise it just finished (SIGCONT, try the next one). The killed pool pid is
-    appended to ``killed``."""
+    job and return that job's id. The appended pid is the killed pool process.
+
+    The pool process is frozen (SIGSTOP) while it runs a job and the row is read: still
+    ``running`` on that process means the job was not finished when the process stopped, except
+    for a commit already sent and not yet applied by the server. So the verdict comes after the
+    kill, once the server has ended every session of the killed process (a backend applies what
+    its client sent before it sees the connection close): a row still unfinished by that attempt
+    is a job killed in its middle. Otherwise the kill landed just after the job's end; the worker
+    (or its pool) is started again and the next job is tried."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         busy = rows.running_on(cluster.pool_pids(name))
@@ -104,16 +163,26 @@ def kill_in_the_middle_of_a_job(
             continue
         job_id, pid = next(iter(busy.items()))
         os.kill(pid, signal.SIGSTOP)
-        status, _, worker, _ = rows.get(job_id)
+        _wait_stopped(pid)
+        status, attempts, worker, _ = rows.get(job_id)
         if status != "running" or worker is None or f":{pid}:" not in worker:
             os.kill(pid, signal.SIGCONT)
             continue
+        ports = _tcp_client_ports(pid)
         if pool_only:
             os.kill(pid, signal.SIGKILL)
         else:
             cluster.kill_worker(name)  # the frozen pool process follows (PR_SET_PDEATHSIG)
-        killed.append(pid)
         _wait_gone(pid)
+        rows.wait_sessions_closed(ports)
+        status, attempts_after, _, result_pid = rows.get(job_id)
+        if status in ("succeeded", "failed", "canceled") and result_pid == pid:
+            # Its final commit was in flight: not a kill in the middle of the job.
+            if not pool_only:
+                cluster.start_worker(name)
+            continue
+        assert attempts_after >= attempts, (job_id, attempts, attempts_after)
+        killed.append(pid)
         return job_id
     raise AssertionError(f"could not kill worker {name} in the middle of a job")
 
