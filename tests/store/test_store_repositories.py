@@ -3,18 +3,22 @@ throwaway schema per run): migrations, job transitions under concurrency, owners
 
 from __future__ import annotations
 
+import asyncio
 import math
 import os
+import sqlite3
 import threading
 import uuid
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy import create_engine, inspect, text
+from sqlalchemy.orm import Session
 
 from kinecal.store import (
     Database,
@@ -254,3 +258,73 @@ def test_a_failed_transaction_stores_nothing(db: Database) -> None:
 def test_content_hash_is_canonical() -> None:
     assert content_sha256({"a": 1, "b": [1.0, 2]}) == content_sha256({"b": [1.0, 2], "a": 1})
     assert content_sha256({"a": 1}) != content_sha256({"a": 2})
+
+
+def test_read_for_async_callers_inline_on_sqlite_in_a_thread_elsewhere(
+    db: Database, measurement: str
+) -> None:
+    """``Database.read`` gives what a session gives; on a SQLite file it runs on the caller's
+    thread (no hand-over), on PostgreSQL in a worker thread (the event loop never waits)."""
+    (job_id,) = add_jobs(db, measurement, 1)
+    threads: list[int] = []
+
+    def state(session: Session) -> Any:
+        threads.append(threading.get_ident())
+        return JobRepository(session).get_state(job_id)
+
+    async def main() -> Any:
+        threads.append(threading.get_ident())
+        return await db.read(state)
+
+    row = asyncio.run(main())
+    assert row is not None and row.id == job_id and row.status == "queued"
+    assert db.reads_inline is (db.engine.dialect.name == "sqlite")
+    assert (threads[0] == threads[1]) is db.reads_inline
+    assert asyncio.run(db.read(lambda s: JobRepository(s).get_state("job_missing"))) is None
+
+
+def test_inline_read_goes_to_a_thread_while_sqlite_is_locked(tmp_path: Path) -> None:
+    """A locked SQLite file (another process holds an exclusive lock) must not stall the event
+    loop for the 30 s busy timeout: the inline read gives up after ``INLINE_BUSY_TIMEOUT_S`` and
+    waits in a worker thread, while other coroutines keep running."""
+    path = tmp_path / "locked.db"
+    database = Database(f"sqlite:///{path}")
+    database.migrate()
+    database.dispose()  # no pooled connection keeps the WAL index open
+    locker = sqlite3.connect(path, isolation_level=None)
+    locker.execute("PRAGMA locking_mode=EXCLUSIVE")
+    locker.execute("BEGIN EXCLUSIVE")
+    locker.execute("DELETE FROM jobs")
+    threads: list[int] = []
+
+    def count(session: Session) -> int:
+        threads.append(threading.get_ident())
+        return int(session.scalar(text("SELECT count(*) FROM jobs")) or 0)
+
+    async def main() -> tuple[int, int]:
+        ticks = 0
+
+        async def ticker() -> None:
+            nonlocal ticks
+            while True:
+                await asyncio.sleep(0.01)
+                ticks += 1
+
+        task = asyncio.create_task(ticker())
+        asyncio.get_running_loop().call_later(0.5, locker.close)  # the lock goes away
+        try:
+            value = await database.read(count)
+        finally:
+            task.cancel()
+        return value, ticks
+
+    try:
+        value, ticks = asyncio.run(main())
+    finally:
+        locker.close()
+        database.dispose()
+    assert value == 0
+    # The loop ran the ticker during the wait (0.5 s / 10 ms ≈ 50 ticks; a stalled loop gives 0).
+    assert ticks >= 10, ticks
+    # First the inline attempt on the loop's thread, then the read in a worker thread.
+    assert len(threads) == 2 and threads[0] != threads[1]

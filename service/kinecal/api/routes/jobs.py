@@ -14,6 +14,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
+from sqlalchemy.orm import Session
 
 from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobot
 from ...jobs.pipeline import (
@@ -166,26 +167,39 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobPublic, responses={404: {}})
-def get_job(job_id: str, db: DatabaseDep, request: Request) -> Response:
+async def get_job(job_id: str, db: DatabaseDep, request: Request) -> Response:
     """Status, progress (phase, iteration, cost), timestamps, error, and the result JSON."""
+    # The polling hot path, so async with no thread hand-over where it can be avoided: an ended
+    # job's body comes from memory; otherwise one short read (``Database.read``: inline on a
+    # SQLite file, in a worker thread elsewhere).
     cache: TerminalJobCache = request.app.state.job_cache
     body = cache.get(job_id)
     if body is None:
-        with db.session() as session:
-            repo = JobRepository(session)
-            state = repo.get_state(job_id)
-            if state is None:
-                raise not_found("job", job_id, loc=["path", "job_id"])
-            if state.status in TERMINAL_STATUSES:
-                row = repo.get(job_id)
-                assert row is not None
-                document = job_document(row)
-            else:  # the column row has JobRow's attribute names
-                document = job_public(state, with_result=False).model_dump(mode="json")
-        body = json.dumps(document, separators=(",", ":")).encode()
-        if document["status"] in TERMINAL_STATUSES:
+        found = await db.read(lambda session: _job_body(session, job_id))
+        if found is None:
+            raise not_found("job", job_id, loc=["path", "job_id"])
+        body, ended = found
+        if ended:
             cache.put(job_id, body)  # a job that ended never changes again
     return Response(body, media_type="application/json")
+
+
+def _job_body(session: Session, job_id: str) -> tuple[bytes, bool] | None:
+    """The serialized job and whether it has ended (``None``: no such job). A running job is
+    read without its large outputs; an ended one in full, once per API process (cached)."""
+    repo = JobRepository(session)
+    state = repo.get_state(job_id)
+    if state is None:
+        return None
+    if state.status in TERMINAL_STATUSES:
+        row = repo.get(job_id)
+        assert row is not None  # jobs are never deleted
+        document = job_document(row)
+    else:  # the column row has JobRow's attribute names
+        document = job_public(state, with_result=False).model_dump(mode="json")
+    return json.dumps(document, separators=(",", ":")).encode(), document[
+        "status"
+    ] in TERMINAL_STATUSES
 
 
 @router.post(
