@@ -112,9 +112,7 @@ def _wait_stopped(pid: int, timeout: float = 10.0) -> None:
     raise AssertionError(f"process {pid} did not stop")
 
 
-def _tcp_client_ports(pid: int) -> set[int]:
-    """Local ports of the TCP sockets process ``pid`` holds (its database connections among
-    them), from ``/proc/<pid>/fd`` and ``/proc/<pid>/net/tcp{,6}``."""
+def _socket_inodes(pid: int) -> set[str]:
     inodes = set()
     for fd in Path(f"/proc/{pid}/fd").iterdir():
         try:
@@ -123,6 +121,15 @@ def _tcp_client_ports(pid: int) -> set[int]:
             continue
         if target.startswith("socket:["):
             inodes.add(target[8:-1])
+    return inodes
+
+
+def _tcp_client_ports(pid: int) -> set[int]:
+    """Local ports of the TCP sockets that process ``pid`` holds and its parent does not (its
+    own database connections among them; a forked pool process also holds copies of the
+    parent's sockets, which outlive it), from ``/proc/<pid>/fd`` and ``/proc/<pid>/net/tcp*``."""
+    parent = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    inodes = _socket_inodes(pid) - _socket_inodes(parent)
     ports = set()
     for table in ("tcp", "tcp6"):
         try:
