@@ -854,6 +854,67 @@ paths:
                 $ref: '#/components/schemas/Problem'
 components:
   schemas:
+    ComplianceCreate:
+      properties:
+        joints:
+          items:
+            type: string
+            maxLength: 200
+            minLength: 1
+          type: array
+          minItems: 1
+          title: Joints
+          description: Joints that get one compliance each (rad/(N*m); m/N if prismatic).
+        source:
+          anyOf:
+          - type: string
+            enum:
+            - urdf
+            - payload
+            - urdf+payload
+          - type: 'null'
+          title: Source
+          description: 'Where the gravity torque comes from: the URDF''s inertias, a point load, or both
+            (default: payload when one is given, else urdf).'
+        payload:
+          anyOf:
+          - $ref: '#/components/schemas/CompliancePayload'
+          - type: 'null'
+        gravity_m_s2:
+          anyOf:
+          - items:
+              type: number
+            type: array
+            maxItems: 3
+            minItems: 3
+          - type: 'null'
+          title: Gravity M S2
+          description: Gravity, m/s², robot base frame (default [0, 0, -9.80665]).
+      additionalProperties: false
+      type: object
+      required:
+      - joints
+      title: ComplianceCreate
+    CompliancePayload:
+      properties:
+        mass_kg:
+          type: number
+          exclusiveMinimum: 0.0
+          title: Mass Kg
+          description: Point load, kg.
+        com_m:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Com M
+          description: Where the load sits, m, in the tool frame.
+      additionalProperties: false
+      type: object
+      required:
+      - mass_kg
+      title: CompliancePayload
     HealthPublic:
       properties:
         status:
@@ -931,6 +992,13 @@ components:
           description: 'Robust fit: soft-L1 loss, then outlier poses and points flagged (studentised error
             above 5 robust scales), re-weighted and re-admitted when they fit; the flags are in result.robust.'
           default: false
+        compliance:
+          anyOf:
+          - $ref: '#/components/schemas/ComplianceCreate'
+          - type: 'null'
+          description: 'Joint compliance identified with the geometry (off by default): each chosen joint
+            deflects by -compliance x gravity torque. Reported in result.compliance; the corrected URDF
+            stays geometric.'
         seed:
           anyOf:
           - type: integer
@@ -1056,6 +1124,13 @@ components:
         robust:
           type: boolean
           title: Robust
+        compliance:
+          anyOf:
+          - additionalProperties: true
+            type: object
+          - type: 'null'
+          title: Compliance
+          description: Compliance options (SI), or null.
         seed:
           anyOf:
           - type: integer
@@ -1119,6 +1194,7 @@ components:
       - error_model
       - options
       - robust
+      - compliance
       - seed
       - time_limit_s
       - attempts

@@ -263,3 +263,87 @@ def test_robust_calibration_flags_exactly_the_injected_blunders(tmp_path, capsys
     p = json.loads(plain.read_text())
     assert p["statistics"]["train"]["after"]["mean_mm"] > 10 * inliers["mean_mm"]
     assert "outlier poses" in capsys.readouterr().out
+
+
+def test_simulate_and_calibrate_with_joint_compliance(tmp_path, capsys):
+    """A 3 kg load bends joints 2 and 3 of the true IRB 120: the geometric fit stays far from
+    the noise, ``--compliance`` reaches it and recovers both compliances (within 4 σ); the
+    result JSON, the summary line and the HTML report carry them apart from the geometry."""
+    train, val, truth = tmp_path / "m.csv", tmp_path / "v.csv", tmp_path / "t.json"
+    load = ["--payload-mass-kg", "3", "--payload-com", "0,0,50"]
+    common = ["--robot", "abb-irb120", "--angle-unit", "deg", "--length-unit", "mm"]
+    rc = main(
+        [
+            "simulate",
+            *common,
+            "--poses",
+            "40",
+            "--validation-poses",
+            "10",
+            "--error-model",
+            "joint-placement",
+            "--length-error-mm",
+            "0.5",
+            "--angle-error-deg",
+            "0.1",
+            "--compliance",
+            "joint_2=2e-4",
+            "--compliance",
+            "joint_3=1e-4",
+            *load,
+            "--out",
+            str(train),
+            "--validation-out",
+            str(val),
+            "--truth-out",
+            str(truth),
+        ]
+    )
+    assert rc == 0
+    t = json.loads(truth.read_text())["compliance"]
+    assert t["compliances"] == {"joint_2": 2e-4, "joint_3": 1e-4}
+    assert t["payload"] == {"mass_kg": 3.0, "com_m": [0.0, 0.0, 0.05]}
+    sets = ["--measurements", str(train), "--validation", str(val), "--frame", "base"]
+    plain, bent, page = tmp_path / "plain.json", tmp_path / "bent.json", tmp_path / "r.html"
+    assert main(["calibrate", *common, *sets, "--method", "lm", "--out", str(plain)]) == 0
+    capsys.readouterr()
+    joints = ["--compliance", "joint_2", "--compliance", "joint_3"]
+    outputs = ["--out", str(bent), "--report", str(page)]
+    rc = main(["calibrate", *common, *sets, "--method", "lm", *joints, *load, *outputs])
+    assert rc == 0
+    assert "joint_2 compliance" in capsys.readouterr().out
+    noise_mm = 0.01 * math.sqrt(8 / math.pi)
+    geometric = json.loads(plain.read_text())
+    assert geometric["statistics"]["validation"]["after"]["mean_mm"] > 5 * noise_mm
+    assert "compliance" not in geometric
+    doc = json.loads(bent.read_text())
+    assert doc["statistics"]["validation"]["after"]["mean_mm"] < 1.5 * noise_mm
+    assert doc["compliance"]["options"]["source"] == "payload"
+    for entry, truth_c in zip(doc["compliance"]["joints"], (2e-4, 1e-4), strict=True):
+        assert abs(entry["compliance"] - truth_c) < 4 * entry["std"], entry
+    assert "id='compliance-table'" in page.read_text()
+
+
+@pytest.mark.parametrize(
+    ("flags", "words"),
+    [
+        (["--payload-mass-kg", "3"], "need --compliance"),
+        (["--compliance", "joint_2", "--payload-com", "0,0,50"], "needs --payload-mass-kg"),
+        (["--compliance", "joint_2", "--payload-mass-kg", "0"], "mass must be > 0"),
+        (["--compliance", "joint_2"], "no inertias"),
+        (["--compliance", "elbow", "--payload-mass-kg", "1"], "elbow"),
+    ],
+)
+def test_calibrate_bad_compliance_flags(csvs, tmp_path, capsys, flags, words):
+    paths, _, _ = csvs
+    args = base_args(paths, tmp_path / "r.json", *flags)
+    args[args.index("space-manipulator")] = "abb-irb120"
+    assert main(args) == 2
+    assert words in capsys.readouterr().err
+
+
+def test_simulate_rejects_malformed_compliance(tmp_path, capsys):
+    args = ["simulate", "--robot", "ur5", "--angle-unit", "deg", "--length-unit", "mm"]
+    args += ["--out", str(tmp_path / "m.csv"), "--compliance", "shoulder_lift_joint:1e-4"]
+    assert main(args) == 2
+    assert "JOINT=C" in capsys.readouterr().err

@@ -15,6 +15,7 @@ from kinecal.calib.compliance import (
     Payload,
     compliance_options_from_dict,
     compliance_report,
+    deflections,
     gravity_torques,
     with_compliance,
 )
@@ -193,3 +194,59 @@ def test_off_by_default_and_useless_joints():
         with_compliance(base, ComplianceOptions(joints=("joint_1",), payload=Payload(1.0)))
     with pytest.raises(InvalidInput, match="not joints"):
         with_compliance(base, ComplianceOptions(joints=("elbow",), payload=Payload(1.0)))
+
+
+def test_deflections_are_minus_compliance_times_torque_on_the_chosen_joints():
+    model = robots.load("abb-irb120")
+    opts = ComplianceOptions(joints=("joint_3", "joint_2"), payload=Payload(2.0, (0.0, 0.0, 0.1)))
+    q = model.random_configurations(7, np.random.default_rng(1))
+    d = deflections(model, q, opts, [1e-4, 3e-4])
+    tau = gravity_torques(model, q, opts)
+    np.testing.assert_allclose(d[:, 1], -3e-4 * tau[:, 1], rtol=1e-15)
+    np.testing.assert_allclose(d[:, 2], -1e-4 * tau[:, 2], rtol=1e-15)
+    assert not d[:, [0, 3, 4, 5]].any()
+    with pytest.raises(InvalidInput, match="2 joint"):
+        deflections(model, q, opts, [1e-4])
+    with pytest.raises(InvalidInput, match="not joints"):
+        deflections(model, q, ComplianceOptions(joints=("elbow",), payload=Payload(1.0)), [1e-4])
+
+
+def test_options_json_round_trip_and_malformed_values():
+    opts = ComplianceOptions(
+        joints=("joint_2",), source="payload", payload=Payload(3.0, (0.0, 0.01, 0.05))
+    )
+    doc = opts.to_json()
+    assert doc == {
+        "joints": ["joint_2"],
+        "source": "payload",
+        "payload": {"mass_kg": 3.0, "com_m": [0.0, 0.01, 0.05]},
+        "gravity_m_s2": [0.0, 0.0, -9.80665],
+    }
+    assert compliance_options_from_dict(doc) == opts
+    bad = [
+        ({"joints": "joint_2"}, "list of joint names", ["compliance", "joints"]),
+        (
+            {"joints": ["joint_2"], "payload": {"mass_kg": "3"}},
+            "number",
+            ["compliance", "payload", "mass_kg"],
+        ),
+        (
+            {"joints": ["joint_2"], "payload": {"mass_kg": 3, "com_m": [0, 0]}},
+            "3 numbers",
+            ["compliance", "payload", "com_m"],
+        ),
+        (
+            {"joints": ["joint_2"], "payload": {"mass_kg": 3, "extra": 1}},
+            "payload must be",
+            ["compliance", "payload"],
+        ),
+        (
+            {"joints": ["joint_2"], "gravity_m_s2": [0, 0, 0]},
+            "not all zero",
+            ["compliance", "gravity_m_s2"],
+        ),
+    ]
+    for data, words, loc in bad:
+        with pytest.raises(InvalidInput, match=words) as info:
+            compliance_options_from_dict(data)
+        assert info.value.errors[0]["loc"] == loc, data

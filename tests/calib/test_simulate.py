@@ -153,3 +153,21 @@ def test_outliers_and_dropped_readings(sm: RobotModel) -> None:
     assert len(count.outlier_poses) == 4
     with pytest.raises(InvalidInput, match="out of range"):
         simulate.simulate(sm, q, rng=np.random.default_rng(7), outliers=[50])
+
+
+def test_deflection_moves_the_arm_but_not_the_reported_joints(sm: RobotModel) -> None:
+    rng = np.random.default_rng(8)
+    q = sm.random_configurations(6, rng)
+    bend = np.zeros_like(q)
+    bend[:, 1] = 2e-3  # rad
+    campaign = simulate.simulate(sm, q, rng=rng, deflection=bend)
+    np.testing.assert_array_equal(campaign.measurements.q, q)  # what the controller reports
+    np.testing.assert_allclose(campaign.exact.points[:, 0], sm.positions(q + bend), atol=1e-15)
+    assert np.abs(campaign.exact.points[:, 0] - sm.positions(q)).max() > 1e-4
+    with pytest.raises(InvalidInput, match="shape of q"):
+        simulate.simulate(sm, q, rng=rng, deflection=bend[:3])
+    with pytest.raises(InvalidInput, match="finite"):
+        simulate.simulate(sm, q, rng=rng, deflection=np.full_like(q, np.nan))
+    ms = simulate.simulate_measurements(sm, q, rng=np.random.default_rng(1), deflection=bend)
+    again = simulate.simulate(sm, q, rng=np.random.default_rng(1), deflection=bend).measurements
+    np.testing.assert_array_equal(ms.points, again.points)

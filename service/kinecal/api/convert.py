@@ -139,6 +139,7 @@ def job_public(row: JobRow | Row[Any], *, with_result: bool = True) -> JobPublic
         error_model=row.error_model,
         options=dict(row.options or {}),
         robust=bool(row.robust),
+        compliance=row.compliance,
         seed=row.seed,
         time_limit_s=row.time_limit_s,
         attempts=row.attempts,

@@ -224,6 +224,35 @@ class MeasurementPublic(BaseModel):
 # ----------------------------------------------------------------------------------------- jobs
 
 
+class CompliancePayload(_Strict):
+    mass_kg: PositiveFinite = Field(description="Point load, kg.")
+    com_m: list[float] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.0],
+        min_length=3,
+        max_length=3,
+        description="Where the load sits, m, in the tool frame.",
+    )
+
+
+class ComplianceCreate(_Strict):
+    joints: list[Name] = Field(
+        min_length=1,
+        description="Joints that get one compliance each (rad/(N*m); m/N if prismatic).",
+    )
+    source: Literal["urdf", "payload", "urdf+payload"] | None = Field(
+        default=None,
+        description="Where the gravity torque comes from: the URDF's inertias, a point load, or"
+        " both (default: payload when one is given, else urdf).",
+    )
+    payload: CompliancePayload | None = None
+    gravity_m_s2: list[float] | None = Field(
+        default=None,
+        min_length=3,
+        max_length=3,
+        description="Gravity, m/s², robot base frame (default [0, 0, -9.80665]).",
+    )
+
+
 class JobCreate(_Strict):
     robot_id: Name
     measurement_id: Name
@@ -238,6 +267,12 @@ class JobCreate(_Strict):
         description="Robust fit: soft-L1 loss, then outlier poses and points flagged (studentised"
         " error above 5 robust scales), re-weighted and re-admitted when they fit; the flags are"
         " in result.robust.",
+    )
+    compliance: ComplianceCreate | None = Field(
+        default=None,
+        description="Joint compliance identified with the geometry (off by default): each chosen"
+        " joint deflects by -compliance x gravity torque. Reported in result.compliance; the"
+        " corrected URDF stays geometric.",
     )
     seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     time_limit_s: PositiveFinite | None = Field(
@@ -269,6 +304,7 @@ class JobPublic(BaseModel):
     error_model: str
     options: dict[str, Any]
     robust: bool
+    compliance: dict[str, Any] | None = Field(description="Compliance options (SI), or null.")
     seed: int | None
     time_limit_s: float
     attempts: int

@@ -105,7 +105,7 @@ class ComplianceOptions:
         if len(g) != 3 or not all(math.isfinite(v) for v in g) or not any(g):
             raise InvalidInput(
                 "gravity must be 3 finite numbers, not all zero (m/s², base frame)",
-                loc=["compliance", "gravity"],
+                loc=["compliance", "gravity_m_s2"],
             )
         object.__setattr__(self, "gravity", g)
 
@@ -118,6 +118,18 @@ class ComplianceOptions:
         if self.source is not None:
             return self.source
         return "payload" if self.payload is not None else "urdf"
+
+    def to_json(self) -> dict[str, Any]:
+        """The options in the form :func:`compliance_options_from_dict` reads (SI units)."""
+        payload = None
+        if self.payload is not None:
+            payload = {"mass_kg": self.payload.mass, "com_m": list(self.payload.com)}
+        return {
+            "joints": list(self.joints),
+            "source": self.resolved_source,
+            "payload": payload,
+            "gravity_m_s2": list(self.gravity),
+        }
 
 
 # --------------------------------------------------------------------------------------------
@@ -492,6 +504,32 @@ def with_compliance(
     return stub
 
 
+def deflections(
+    model: RobotModel, q: ArrayLike, options: ComplianceOptions, compliances: ArrayLike
+) -> Array:
+    """(m, n) joint deflections ``−c ⊙ τ_g(q)`` (rad / m) of an arm whose joints
+    ``options.joints`` have the compliances ``compliances`` (rad/(N·m), m/N), zero elsewhere:
+    the truth side of the model (``simulate(..., deflection=...)``)."""
+    c = np.asarray(compliances, dtype=float).reshape(-1)
+    if c.size != len(options.joints) or not np.all(np.isfinite(c)):
+        raise InvalidInput(
+            f"{c.size} compliance value(s) for {len(options.joints)} joint(s)",
+            loc=["compliance", "joints"],
+        )
+    unknown = [j for j in options.joints if j not in model.joint_names]
+    if unknown:
+        raise InvalidInput(
+            f"compliance joints {unknown} are not joints of {model.name!r}",
+            loc=["compliance", "joints"],
+        )
+    tau = gravity_torques(model, q, options)
+    out = np.zeros_like(tau)
+    for j, value in zip(options.joints, c, strict=True):
+        i = model.joint_names.index(j)
+        out[:, i] = -value * tau[:, i]
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # report
 
@@ -531,10 +569,8 @@ class JointCompliance:
 def compliance_report(result: Any) -> tuple[JointCompliance, ...]:
     """Per compliant joint of a result whose problem is a :class:`CompliantProblem`
     (an empty tuple otherwise)."""
-    problem = getattr(result, "problem", None)
-    while problem is not None and not isinstance(problem, CompliantProblem):
-        problem = getattr(problem, "base", None)  # e.g. a robust fit's masked problem
-    if not isinstance(problem, CompliantProblem):
+    problem = _compliant_problem(result)
+    if problem is None:
         return ()
     c = problem.compliances(result.x)
     out = []
@@ -558,28 +594,80 @@ def compliance_report(result: Any) -> tuple[JointCompliance, ...]:
     return tuple(out)
 
 
+def _compliant_problem(result: Any) -> CompliantProblem | None:
+    problem = getattr(result, "problem", None)
+    while problem is not None and not isinstance(problem, CompliantProblem):
+        problem = getattr(problem, "base", None)  # e.g. a robust fit's masked problem
+    return problem
+
+
+def compliance_document(result: Any) -> dict[str, Any] | None:
+    """The ``compliance`` entry of a result document (None when the result's problem has no
+    compliance): the options as applied (SI, defaults filled in) and, per joint, the identified
+    compliance with its std, the stiffness and the largest deflection and torque over the
+    training poses (:meth:`JointCompliance.to_json`)."""
+    problem = _compliant_problem(result)
+    if problem is None:
+        return None
+    return {
+        "options": problem.options.to_json(),
+        "joints": [c.to_json() for c in compliance_report(result)],
+        "note": "not in the corrected URDF (geometry only): a controller that wants it applies "
+        "q - compliance x gravity torque to the commanded joints",
+    }
+
+
 def compliance_options_from_dict(data: Any) -> ComplianceOptions:
-    """:class:`ComplianceOptions` from a JSON-like mapping (``payload`` as
-    ``{"mass_kg", "com_m"}``); unknown keys are an :class:`InvalidInput`."""
+    """:class:`ComplianceOptions` from a JSON-like mapping: ``joints`` (names), ``source``,
+    ``payload`` as ``{"mass_kg", "com_m"}`` (kg; m, tool frame), ``gravity_m_s2`` (3,) in the
+    base frame. Unknown keys and malformed values are an :class:`InvalidInput` naming the key."""
     if data is None:
         return ComplianceOptions()
     if not isinstance(data, dict):
         raise InvalidInput("compliance options must be an object", loc=["compliance"])
-    allowed = {"joints", "source", "payload", "gravity"}
+    allowed = {"joints", "source", "payload", "gravity_m_s2"}
     extra = sorted(set(data) - allowed)
     if extra:
-        raise InvalidInput(f"unknown compliance option(s) {extra}", loc=["compliance", extra[0]])
+        raise InvalidInput(
+            f"unknown compliance option(s) {extra}; allowed: {sorted(allowed)}",
+            loc=["compliance", extra[0]],
+        )
+    joints = data.get("joints", ())
+    if not isinstance(joints, (list, tuple)) or not all(isinstance(j, str) for j in joints):
+        raise InvalidInput(
+            "compliance joints must be a list of joint names", loc=["compliance", "joints"]
+        )
     payload = data.get("payload")
     if payload is not None:
-        if not isinstance(payload, dict) or "mass_kg" not in payload:
+        if (
+            not isinstance(payload, dict)
+            or "mass_kg" not in payload
+            or set(payload) - {"mass_kg", "com_m"}
+        ):
             raise InvalidInput(
-                "payload must be {'mass_kg': ..., 'com_m': [x, y, z]}",
+                "payload must be {'mass_kg': ..., 'com_m': [x, y, z]} (kg; m, tool frame)",
                 loc=["compliance", "payload"],
             )
-        payload = Payload(float(payload["mass_kg"]), tuple(payload.get("com_m", (0, 0, 0))))
-    kwargs: dict[str, Any] = {"joints": tuple(data.get("joints", ())), "payload": payload}
-    if "source" in data:
+        payload = Payload(
+            _number(payload["mass_kg"], ["compliance", "payload", "mass_kg"]),
+            _numbers3(payload.get("com_m", (0, 0, 0)), ["compliance", "payload", "com_m"]),
+        )
+    kwargs: dict[str, Any] = {"joints": tuple(joints), "payload": payload}
+    if data.get("source") is not None:
         kwargs["source"] = data["source"]
-    if "gravity" in data:
-        kwargs["gravity"] = tuple(data["gravity"])
+    if "gravity_m_s2" in data:
+        kwargs["gravity"] = _numbers3(data["gravity_m_s2"], ["compliance", "gravity_m_s2"])
     return ComplianceOptions(**kwargs)
+
+
+def _number(value: Any, loc: list[str]) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InvalidInput(f"{loc[-1]} must be a number, got {value!r}", loc=loc)
+    return float(value)
+
+
+def _numbers3(value: Any, loc: list[str]) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise InvalidInput(f"{loc[-1]} must be 3 numbers, got {value!r}", loc=loc)
+    x, y, z = (_number(v, loc) for v in value)
+    return (x, y, z)

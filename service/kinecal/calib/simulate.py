@@ -17,8 +17,9 @@ Everything is SI (m, rad) and seeded by the ``rng`` the caller passes.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import ParamSpec
 
 import numpy as np
 import pinocchio as pin
@@ -30,6 +31,7 @@ from .measurements import DEFAULT_MARKER, MeasurementSet
 from .model import RobotModel
 
 Array = NDArray[np.float64]
+P = ParamSpec("P")
 
 #: The paper's Table 3 (the actual robot): (theta deg, d mm, a mm, alpha deg) per row, modified DH.
 TABLE3_MM_DEG: tuple[tuple[float, float, float, float], ...] = (
@@ -218,6 +220,7 @@ def simulate(
     drop: Sequence[tuple[int, int]] = (),
     attach_sigma: bool = False,
     pose_ids: Sequence[str] | None = None,
+    deflection: ArrayLike | None = None,
 ) -> Simulation:
     """Simulate tracker measurements of ``true_model`` at configurations q.
 
@@ -238,9 +241,21 @@ def simulate(
         drop: explicit (pose, marker) readings lost.
         attach_sigma: store σ in the measurement set (weights).
         pose_ids: optional pose ids.
+        deflection: (m, n) joint deflections (rad / m): the arm stands at ``q + deflection``
+            while the measurement set reports the commanded ``q`` (e.g. joint compliance under
+            gravity, :func:`kinecal.calib.compliance.deflections`).
     """
     Q = np.atleast_2d(np.asarray(q, dtype=float))
     m = Q.shape[0]
+    Q_arm = Q
+    if deflection is not None:
+        D = np.asarray(deflection, dtype=float)
+        if D.shape != Q.shape or not np.all(np.isfinite(D)):
+            raise InvalidInput(
+                f"deflection must be finite with the shape of q {Q.shape}, got {D.shape}",
+                loc=["deflection"],
+            )
+        Q_arm = Q + D
     if isinstance(markers, Mapping):
         names = tuple(str(k) for k in markers)
         P = np.array([markers[k] for k in markers], dtype=float).reshape(-1, 3)
@@ -271,7 +286,7 @@ def simulate(
     if not 0.0 <= outlier_fraction <= 1.0 or not 0.0 <= drop_fraction < 1.0:
         raise InvalidInput("fractions must be in [0, 1)", loc=["outlier_fraction"])
 
-    T_bt = true_model.fk(Q)  # (m, 4, 4)
+    T_bt = true_model.fk(Q_arm)  # (m, 4, 4)
     base = np.einsum("mab,kb->mka", T_bt[:, :3, :3], P) + T_bt[:, None, :3, 3]
     exact = base @ T[:3, :3].T + T[:3, 3]
     noisy = exact + rng.standard_normal(exact.shape) * sig[None, :, None]
@@ -318,39 +333,12 @@ def simulate(
     return Simulation(meas, truth, tuple(int(i) for i in idx), dropped, T, P)
 
 
-def simulate_measurements(
-    true_model: RobotModel,
-    q: ArrayLike,
-    *,
-    rng: np.random.Generator,
-    sigma: float | Sequence[float] = 0.0,
-    markers: ArrayLike | Mapping[str, Sequence[float]] | None = None,
-    marker_names: Sequence[str] | None = None,
-    T_tracker_base: ArrayLike | None = None,
-    frame: str | None = None,
-    outliers: int | Sequence[int] | None = None,
-    outlier_fraction: float = 0.0,
-    outlier_size: float = 5e-3,
-    drop_fraction: float = 0.0,
-    drop: Sequence[tuple[int, int]] = (),
-    attach_sigma: bool = False,
-    pose_ids: Sequence[str] | None = None,
-) -> MeasurementSet:
-    """:func:`simulate`, returning only the measurement set (same arguments)."""
-    return simulate(
-        true_model,
-        q,
-        rng=rng,
-        sigma=sigma,
-        markers=markers,
-        marker_names=marker_names,
-        T_tracker_base=T_tracker_base,
-        frame=frame,
-        outliers=outliers,
-        outlier_fraction=outlier_fraction,
-        outlier_size=outlier_size,
-        drop_fraction=drop_fraction,
-        drop=drop,
-        attach_sigma=attach_sigma,
-        pose_ids=pose_ids,
-    ).measurements
+def _measurements_only(fn: Callable[P, Simulation]) -> Callable[P, MeasurementSet]:
+    def measurements_only(*args: P.args, **kwargs: P.kwargs) -> MeasurementSet:
+        return fn(*args, **kwargs).measurements
+
+    return measurements_only
+
+
+#: :func:`simulate`, returning only the measurement set (same arguments).
+simulate_measurements = _measurements_only(simulate)

@@ -17,6 +17,13 @@ from typing import Any, cast
 import numpy as np
 
 from ..calib import simulate as sim
+from ..calib.compliance import (
+    ComplianceOptions,
+    Payload,
+    compliance_document,
+    deflections,
+    with_compliance,
+)
 from ..calib.error_model import ErrorKind, ErrorModelOptions
 from ..calib.errors import InvalidInput
 from ..calib.identify import DEFAULT_METHOD, method_names, solve
@@ -73,6 +80,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         " with re-weighting and re-admission; flagged poses and points are reported",
     )
     p.add_argument(
+        "--compliance",
+        action="append",
+        default=[],
+        metavar="JOINT",
+        help="identify a compliance for this joint too (repeatable): it deflects by -compliance x"
+        " gravity torque; reported apart from the geometry, not in the URDF",
+    )
+    _load_flags(p, "in --length-unit")
+    p.add_argument(
         "--report", type=Path, help="also write the self-contained HTML report (e.g. out.html)"
     )
     p.set_defaults(handler=cmd_calibrate)
@@ -120,11 +136,35 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="fraction of training points made gross outliers (default 0)",
     )
     s.add_argument("--outlier-size-mm", type=float, default=1.0, help="outlier size, mm")
+    s.add_argument(
+        "--compliance",
+        action="append",
+        default=[],
+        metavar="JOINT=C",
+        help="the true arm's joint JOINT bends by -C x gravity torque, C in rad/(N*m) (m/N if"
+        " prismatic), e.g. joint_2=2e-4 (repeatable; the CSV keeps the commanded joints)",
+    )
+    _load_flags(s, "in mm")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", type=Path, required=True, help="training CSV")
     s.add_argument("--validation-out", type=Path, help="held-out CSV")
     s.add_argument("--truth-out", type=Path, help="the perturbed truth as JSON")
     s.set_defaults(handler=cmd_simulate)
+
+
+def _load_flags(p: argparse.ArgumentParser, com_unit: str) -> None:
+    p.add_argument(
+        "--compliance-source",
+        choices=("urdf", "payload", "urdf+payload"),
+        help="gravity torque from the URDF's inertias, a point load, or both (default: payload"
+        " when --payload-mass-kg is given, else urdf)",
+    )
+    p.add_argument("--payload-mass-kg", type=float, help="point load for the compliance, kg")
+    p.add_argument(
+        "--payload-com",
+        metavar="X,Y,Z",
+        help=f"where the point load sits in the tool frame, {com_unit} (default 0,0,0)",
+    )
 
 
 def _units(p: argparse.ArgumentParser) -> None:
@@ -161,6 +201,49 @@ def _options(text: str | None) -> dict[str, Any] | None:
     return data
 
 
+def _compliance_options(
+    args: argparse.Namespace, joints: list[str], com_scale_m: float
+) -> ComplianceOptions | None:
+    """The ``--compliance-source`` / ``--payload-*`` flags for ``joints`` (None: no joint,
+    compliance off; the load flags alone are an error)."""
+    load_given = args.payload_mass_kg is not None or args.payload_com is not None
+    if not joints:
+        if load_given or args.compliance_source:
+            raise InvalidInput(
+                "--compliance-source, --payload-mass-kg and --payload-com need --compliance",
+                loc=["compliance"],
+            )
+        return None
+    payload = None
+    if load_given:
+        if args.payload_mass_kg is None:
+            raise InvalidInput("--payload-com needs --payload-mass-kg", loc=["payload_mass_kg"])
+        com = [0.0, 0.0, 0.0]
+        if args.payload_com:
+            com = _triple(args.payload_com, "payload_com", com_scale_m)
+        payload = Payload(args.payload_mass_kg, (com[0], com[1], com[2]))
+    return ComplianceOptions(joints=tuple(joints), source=args.compliance_source, payload=payload)
+
+
+def _true_compliances(items: list[str]) -> tuple[list[str], list[float]]:
+    """``JOINT=C`` items of ``kinecal simulate --compliance`` as (joints, C in SI)."""
+    joints, values = [], []
+    for item in items:
+        name, _, text = item.partition("=")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not name or not math.isfinite(value):
+            raise InvalidInput(
+                f"--compliance must be JOINT=C (C in rad/(N*m), m/N if prismatic), got {item!r}",
+                loc=["compliance"],
+            )
+        joints.append(name)
+        values.append(value)
+    return joints, values
+
+
 def _kinds(model: RobotModel) -> list[str]:
     return [j.kind for j in model.joints]
 
@@ -192,7 +275,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     guess = None
     if args.marker_guess:
         guess = np.array([_triple(t, "marker_guess", ls) for t in args.marker_guess])
-    problem = build_problem(model, train, error_model=em, validation=val, marker_guess=guess)
+    problem: Any = build_problem(model, train, error_model=em, validation=val, marker_guess=guess)
+    compliance = _compliance_options(args, args.compliance, ls)
+    if compliance is not None:
+        problem = with_compliance(problem, compliance)
 
     def progress(phase: str, iteration: int, cost: float) -> None:
         print(f"{phase:>4} {iteration:5d} cost {cost:.6g}", file=sys.stderr)
@@ -224,6 +310,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     doc = result.to_json()
     if robust_doc is not None:
         doc["robust"] = robust_doc
+    compliance_doc = compliance_document(result)
+    if compliance_doc is not None:
+        doc["compliance"] = compliance_doc
     doc["robot"] = model.name
     doc["error_model"] = kind
     text = json.dumps(doc, indent=2, allow_nan=False)
@@ -239,6 +328,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         )
     summary += f"; {len(result.free_names)} of {len(result.parameters)} parameters free"
     summary += f"; {result.timing_s * 1e3:.1f} ms{flagged}"
+    for joint in (compliance_doc or {}).get("joints", []):
+        summary += (
+            f"; {joint['joint']} compliance {joint['compliance']:.3e} {joint['compliance_unit']}"
+        )
     if args.out:
         args.out.write_text(text + "\n", encoding="utf-8")
         print(summary)
@@ -296,12 +389,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     }
     units = {"length_unit": args.length_unit, "angle_unit": args.angle_unit}
     q = model.random_configurations(args.poses + args.validation_poses, rng)
+    joints, values = _true_compliances(args.compliance)
+    compliance = _compliance_options(args, joints, 1e-3)
+    bend = None
+    if compliance is not None:
+        # the nominal model's gravity torques, as the identification models them
+        bend = deflections(model, q, compliance, values)
     campaign = sim.simulate(
         truth,
         q[: args.poses],
         rng=rng,
         outlier_fraction=args.outlier_fraction,
         outlier_size=args.outlier_size_mm * 1e-3,
+        deflection=None if bend is None else bend[: args.poses],
         **common,
     )
     train = campaign.measurements
@@ -311,7 +411,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         f"{args.frame} frame, {args.length_unit}/{args.angle_unit})"
     )
     if args.validation_poses:
-        val = sim.simulate_measurements(truth, q[args.poses :], rng=rng, **common)
+        val = sim.simulate_measurements(
+            truth,
+            q[args.poses :],
+            rng=rng,
+            deflection=None if bend is None else bend[args.poses :],
+            **common,
+        )
         args.validation_out.write_text(val.to_csv(**units), encoding="utf-8")
         print(f"wrote {args.validation_out} ({args.validation_poses} poses)")
     if args.truth_out:
@@ -324,6 +430,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             "T_tracker_base_mm": [[*row[:3], row[3] * 1e3] for row in T.tolist()],
             "markers_mm": (markers * 1e3).tolist(),
             "outlier_pose_ids": [train.pose_ids[i] for i in campaign.outlier_poses],
+            "compliance": None
+            if compliance is None
+            else {
+                **compliance.to_json(),
+                "compliances": dict(zip(joints, values, strict=True)),
+                "compliance_unit": "rad/(N*m) (m/N for prismatic joints)",
+            },
             "dh": None
             if truth.dh is None
             else truth.dh.to_dict(length_unit="mm", angle_unit="deg"),

@@ -16,6 +16,7 @@ Any exception ends the job ``failed`` with a JSON error; a cancel ends it ``canc
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import re
@@ -139,6 +140,7 @@ class JobSpec:
     seed: int | None
     time_limit_s: float
     robust: bool = False
+    compliance: dict[str, Any] | None = None
 
     @classmethod
     def from_row(cls, row: Any) -> JobSpec:
@@ -154,11 +156,14 @@ class JobSpec:
             seed=row.seed,
             time_limit_s=float(row.time_limit_s),
             robust=bool(row.robust),
+            compliance=dict(row.compliance) if row.compliance else None,
         )
 
 
 def build(session: Session, spec: JobSpec) -> Any:
-    """Build the calibration problem of ``spec`` (robot, measurements, error model)."""
+    """Build the calibration problem of ``spec`` (robot, measurements, error model, and the
+    joint compliances when asked for)."""
+    from ..calib.compliance import compliance_options_from_dict, with_compliance
     from ..calib.problem import build_problem
 
     model = load_robot(session, spec.robot_id)
@@ -168,7 +173,12 @@ def build(session: Session, spec: JobSpec) -> Any:
         if spec.validation_measurement_id
         else None
     )
-    return build_problem(model, measurements, error_model=spec.error_model, validation=validation)
+    problem = build_problem(
+        model, measurements, error_model=spec.error_model, validation=validation
+    )
+    if spec.compliance is None:
+        return problem
+    return with_compliance(problem, compliance_options_from_dict(spec.compliance))
 
 
 _VALIDATED: OrderedDict[tuple[str, ...], bool] = OrderedDict()
@@ -185,6 +195,7 @@ def validate(session: Session, spec: JobSpec, *, key: str = "") -> None:
         spec.measurement_id,
         spec.validation_measurement_id or "",
         spec.error_model,
+        json.dumps(spec.compliance, sort_keys=True),
     )
     with _MODEL_CACHE_LOCK:
         if ident in _VALIDATED:
@@ -337,6 +348,10 @@ def run_job(
     document = dict(result.to_json())
     if robust is not None:
         document["robust"] = robust
+    if spec.compliance is not None:
+        from ..calib.compliance import compliance_document
+
+        document["compliance"] = json_safe(compliance_document(result))
     document["export_check"] = check
     document["registration"] = {
         "T_tracker_base": json_safe(result.T_tracker_base),

@@ -110,6 +110,12 @@ def render_report(
     data = _result_json(result)
     if problem is None and not isinstance(result, Mapping):
         problem = getattr(result, "problem", None)
+    if "compliance" not in data and not isinstance(result, Mapping):
+        from ..calib.compliance import compliance_document
+
+        compliance = compliance_document(result)
+        if compliance is not None:
+            data["compliance"] = compliance
     ctx = _derive_context(result, data, problem, robot, plan, export_check)
     if context is not None:
         ctx = _merge(ctx, context)
@@ -417,6 +423,7 @@ class _Page:
             self._parameters(),
             self._identifiability(),
             self._outliers(),
+            self._compliance(),
             self._export(),
             self._comparison(),
             self._figures(),
@@ -681,6 +688,47 @@ class _Page:
             )
             out.extend(f"<li>{_e(i)}</li>" for i in items)
             out.append("</ul>")
+        return "".join(out)
+
+    def _compliance(self) -> str:
+        """Joint compliance, reported apart from the geometry (jobs with compliance only)."""
+        doc = self.d.get("compliance")
+        if isinstance(doc, Mapping):
+            joints, options = doc.get("joints"), doc.get("options")
+        else:  # a list of per-joint entries (datasets.Wu2015Evaluation.to_json)
+            joints, options = doc, None
+        if not joints:
+            return ""
+        out = ["<h2 id='compliance'>Joint compliance</h2>"]
+        if isinstance(options, Mapping):
+            payload = options.get("payload")
+            load = ""
+            if isinstance(payload, Mapping):
+                com = ", ".join(_f(float(v) * 1e3, 1) for v in payload.get("com_m") or ())
+                load = f"; payload {_f(payload.get('mass_kg'), 3)} kg at ({com}) mm, tool frame"
+            out.append(
+                f"<p class='note'>deflection = −compliance × gravity torque (source "
+                f"<code>{_e(options.get('source', '?'))}</code>{load}). Not in the corrected "
+                "URDF, which stays geometric.</p>"
+            )
+        out.append(
+            "<table id='compliance-table'><tr><th class='l'>joint</th><th>compliance</th>"
+            "<th>σ</th><th class='l'>unit</th><th>stiffness</th><th class='l'>unit</th>"
+            "<th>max deflection</th><th>max torque</th><th class='l'>identified</th></tr>"
+        )
+        for j in joints:
+            if not isinstance(j, Mapping):
+                continue
+            out.append(
+                f"<tr><td class='l'>{_e(j.get('joint'))}</td><td>{_f(j.get('compliance'))}</td>"
+                f"<td>{_f(j.get('std'))}</td><td class='l'>{_e(j.get('compliance_unit', ''))}</td>"
+                f"<td>{_f(j.get('stiffness'), 1)}</td>"
+                f"<td class='l'>{_e(j.get('stiffness_unit', ''))}</td>"
+                f"<td>{_f(j.get('max_deflection'), 3)} {_e(j.get('max_deflection_unit', ''))}</td>"
+                f"<td>{_f(j.get('max_torque'), 2)} {_e(j.get('max_torque_unit', ''))}</td>"
+                f"<td class='l'>{'yes' if j.get('identified') else 'no'}</td></tr>"
+            )
+        out.append("</table>")
         return "".join(out)
 
     def _export(self) -> str:

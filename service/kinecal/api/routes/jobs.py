@@ -101,6 +101,7 @@ def create_job(
         )
     with located("body", "options"):
         options_from_dict(body.method, body.options)
+    compliance = body.compliance.model_dump(exclude_none=True) if body.compliance else None
     time_limit = min(body.time_limit_s or settings.job_time_limit_s, settings.job_time_limit_s)
     spec = JobSpec(
         job_id="",
@@ -112,6 +113,7 @@ def create_job(
         options=dict(body.options),
         seed=body.seed,
         time_limit_s=time_limit,
+        compliance=compliance,
     )
     try:
         with db.session() as session:
@@ -127,6 +129,7 @@ def create_job(
         error_model=error_model,
         options=dict(body.options),
         robust=body.robust,
+        compliance=compliance,
         seed=body.seed,
         time_limit_s=time_limit,
         status="queued",
