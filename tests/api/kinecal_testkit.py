@@ -105,6 +105,7 @@ class Server:
         workers: int = 1,
         env: dict[str, str] | None = None,
         command: str = "uvicorn",
+        own_session: bool = False,
     ) -> None:
         self.db_path = db_path
         self.port = free_port()
@@ -117,6 +118,7 @@ class Server:
             **(env or {}),
         }
         self.command = command
+        self.own_session = own_session  # a process group of its own (for group signals)
         self.process: subprocess.Popen[bytes] | None = None
         self.log_path = db_path.with_suffix(f".{self.port}.log")
 
@@ -145,7 +147,12 @@ class Server:
     def start(self, timeout: float = 60.0) -> Server:
         log = self.log_path.open("ab")
         self.process = subprocess.Popen(
-            self.argv(), env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=self.db_path.parent
+            self.argv(),
+            env=self.env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            cwd=self.db_path.parent,
+            start_new_session=self.own_session,
         )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -3,6 +3,8 @@ no upload is lost, the workers died with the server."""
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from pathlib import Path
 
@@ -95,3 +97,41 @@ def test_kill_and_restart(tmp_path: Path) -> None:
         assert client.get(f"/v1/robots/{robot['id']}").json()["sha256"] == robot["sha256"]
         health = client.get("/v1/health").json()
         assert health["jobs"]["succeeded"] == len(jobs) and health["jobs"]["running"] == 0
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if text.encode() in cmdline:
+                pids.append(int(entry.name))
+    return pids
+
+
+def test_a_signal_to_the_whole_process_group_stops_the_service_in_order(tmp_path: Path) -> None:
+    """``kill -TERM -<pgid>`` (what Ctrl-C, GNU ``timeout`` or a shell job control send) must
+    reach the service only: its workers run in sessions of their own, so they are not killed
+    under the running service (and replaced by its supervisor); the service stops them in order
+    and exits, leaving no process behind."""
+    db_path = tmp_path / "kinecal.db"
+    server = Server(db_path, workers=2, command="kinecal", own_session=True).start()
+    assert server.process is not None
+    try:
+        workers = server.worker_pids()
+        assert len(workers) == 2
+        for pid in workers:
+            assert os.getsid(pid) != os.getsid(server.process.pid)
+            assert os.getpgid(pid) != os.getpgid(server.process.pid)
+        os.killpg(server.process.pid, signal.SIGTERM)
+        # uvicorn shuts down gracefully, then re-raises the signal it caught (exit status -15)
+        assert server.process.wait(timeout=30) in (0, -signal.SIGTERM), server.log()
+    finally:
+        server.stop()
+    with pid_gone_within(workers, 10.0):
+        pass
+    assert "exited with code" not in server.log(), server.log()
+    assert _processes_mentioning(str(db_path)) == []

@@ -99,7 +99,8 @@ def worker_main(config: WorkerConfig) -> None:
     if config.nice:
         with contextlib.suppress(OSError):
             os.nice(config.nice)
-    # Ctrl-C reaches the whole process group: the service shuts the pool down in order.
+    # Ctrl-C is for the service (the worker runs in a session of its own, see LocalRunner._spawn;
+    # this covers a worker started by hand): the service shuts the pool down in order.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(
         level=config.log_level.upper(),
@@ -256,11 +257,17 @@ class LocalRunner:
         env = dict(os.environ)
         for var in _THREAD_VARS:  # one process per core: no oversubscribed BLAS thread pools
             env.setdefault(var, "1")
+        # A session of its own: a signal to the service's process group (Ctrl-C, `timeout`,
+        # `kill -TERM -<pgid>`) reaches the service alone, which then stops its workers in
+        # order; were it to reach them too, they would die before the service's shutdown began
+        # and the supervisor would replace them. The stdin pipe (EOF) and PR_SET_PDEATHSIG still
+        # end a worker whose service is gone.
         process = subprocess.Popen(
             [sys.executable, "-m", "kinecal.jobs.local", config.to_json()],
             stdin=subprocess.PIPE,
             close_fds=True,
             env=env,
+            start_new_session=True,
         )
         with self._lock:
             self._workers[worker_name(process.pid)] = process
