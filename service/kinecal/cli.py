@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Callable, Sequence
 
 from .calib.errors import CalibError
+from .threads import single_threaded
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -40,6 +42,7 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    single_threaded(os.environ)  # before any command imports numpy (kinecal.threads)
     parser = _build_parser()
     args = parser.parse_args(argv)
     handler: Handler = args.handler

@@ -15,8 +15,7 @@ import sys
 import time
 from typing import Any
 
-#: Numerical libraries get one thread per job process: parallelism comes from the pool.
-_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+from ..threads import single_threaded
 
 
 def register(sub: Any) -> None:
@@ -104,8 +103,7 @@ def _wait_for_schema(database_url: str, timeout_s: float) -> bool:
 
 
 def run_worker_command(args: argparse.Namespace) -> int:
-    for variable in _THREAD_VARIABLES:
-        os.environ.setdefault(variable, "1")
+    single_threaded(os.environ)  # one thread per job process: parallelism comes from the pool
     # The reaper runs on the worker's event loop: an unreachable PostgreSQL must not block it
     # for minutes (libpq's connect timeout, seconds).
     os.environ.setdefault("PGCONNECT_TIMEOUT", "10")

@@ -38,11 +38,11 @@ from typing import Any
 
 from ..settings import Settings
 from ..store import Database, JobRepository
+from ..threads import single_threaded
 
 log = logging.getLogger("kinecal.jobs.local")
 
 _PR_SET_PDEATHSIG = 1
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def worker_name(pid: int) -> str:
@@ -255,8 +255,7 @@ class LocalRunner:
             nice=self.settings.worker_nice,
         )
         env = dict(os.environ)
-        for var in _THREAD_VARS:  # one process per core: no oversubscribed BLAS thread pools
-            env.setdefault(var, "1")
+        single_threaded(env)  # one process per core: no oversubscribed BLAS thread pools
         # A session of its own: a signal to the service's process group (Ctrl-C, `timeout`,
         # `kill -TERM -<pgid>`) reaches the service alone, which then stops its workers in
         # order; were it to reach them too, they would die before the service's shutdown began
