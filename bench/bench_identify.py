@@ -285,6 +285,7 @@ def cmd_accuracy(args: argparse.Namespace) -> None:
                 )
             )
     print(f"Scenario S accuracy, {args.seeds} seeds (45 + 10 poses, σ = 0.01 mm):\n")
+    print(load_note() + "\n")
     print(
         "| method | val. mean vs truth, mm (median / max) | val. mean vs meas., mm (median / "
         "max) | ratio to mean noise norm (median / max) | converged |"

@@ -10,7 +10,7 @@ import pytest
 
 from kinecal.calib import robots
 from kinecal.calib.error_model import ErrorModelOptions
-from kinecal.calib.identifiability import analyze
+from kinecal.calib.identifiability import absorption, analyze
 from kinecal.calib.measurements import MeasurementSet
 from kinecal.calib.problem import CalibrationProblem, build_problem
 
@@ -142,3 +142,67 @@ def test_joint_placement_ur10_in_the_tracker_frame() -> None:
     assert "marker.z + wrist_3_joint.ty" in info.combinations
     assert int(pr.free.sum()) == 27
     assert not any(f and n in info.unidentifiable for n, f in zip(pr.names, pr.free, strict=True))
+
+
+def test_absorption_is_unscaled_by_the_column_scales() -> None:
+    """A rotation p (rad) that moves the point like 0.25 m times a length q (m): holding p at
+    nominal, q estimates q + 0.25 p whatever the column scales are."""
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(2, 30))
+    J = np.column_stack([0.25 * a, a, b])
+    scales = np.array([2e-3, 1e-3, 1e-3])  # p's scale differs: the unscaling matters
+    info, ident = analyze(J, scales, ["p", "q", "r"], np.ones(3, bool), n_poses=10)
+    assert ident.tolist() == [False, True, True]
+    assert info.selected == ("q", "r") and info.unidentifiable == ("p",)
+    assert info.combinations == ("q + 0.25*p",)
+    C = absorption(J, scales, [1, 2], [0])
+    assert C.shape == (2, 1)
+    assert C[0, 0] == pytest.approx(0.25, rel=1e-12) and abs(C[1, 0]) < 1e-12
+    assert np.array_equal(info.absorption_matrix(), C)
+    # what the coefficient means: least squares with p held at 0 on data made with (p, q, r)
+    x_true = np.array([4e-3, 1e-3, -2e-3])
+    fit = np.linalg.lstsq(J[:, 1:], J @ x_true, rcond=None)[0]
+    assert fit == pytest.approx(x_true[1:] + C[:, 0] * x_true[0], abs=1e-15)
+    assert absorption(J, scales, [], [0]).shape == (0, 1)
+    assert absorption(J, scales, [1], []).shape == (1, 0)
+
+
+def test_absorption_matrix_of_the_space_manipulator() -> None:
+    """The coefficients behind the strings: d2 - d3 + d4 (±1), d5 + 0.157*alpha6 and
+    a6 - 0.157*theta5 (|d6| = 157 mm, m/rad), nothing else above rounding."""
+    pr = _sm_problem(hayati=False)
+    info = pr.identifiability
+    C = info.absorption_matrix()
+    assert C.shape == (19, 5) and not C.flags.writeable
+    assert info.absorption == tuple(tuple(row) for row in C.tolist())
+    row = {n: i for i, n in enumerate(info.selected)}
+    col = {n: i for i, n in enumerate(info.unidentifiable)}
+    expect = np.zeros_like(C)
+    expect[row["d2"], col["d3"]] = -1.0
+    expect[row["d2"], col["d4"]] = 1.0
+    expect[row["d5"], col["alpha6"]] = 0.157
+    expect[row["a6"], col["theta5"]] = -0.157
+    assert np.abs(C - expect).max() < 1e-9
+    # the same matrix from the public function on the problem's Jacobian
+    J = pr.jacobian(pr.x0, weighted=True)
+    sel = [pr.names.index(n) for n in info.selected]
+    uni = [pr.names.index(n) for n in info.unidentifiable]
+    assert np.allclose(absorption(J, pr.scales, sel, uni), C, rtol=0, atol=1e-9)
+    # the field leaves the JSON form and value semantics alone
+    assert set(info.to_dict()) == {
+        "rank",
+        "n_parameters",
+        "condition_number",
+        "o1",
+        "singular_values",
+        "selected",
+        "unidentifiable",
+        "no_effect",
+        "combinations",
+        "rtol",
+        "n_poses",
+    }
+    again = _sm_problem(hayati=False).identifiability
+    assert again == info and hash(again) == hash(info)
+    empty, _ = analyze(np.zeros((0, 2)), np.ones(2), ["p", "q"], np.ones(2, bool), n_poses=0)
+    assert empty.absorption == () and empty.absorption_matrix().shape == (0, 2)

@@ -1,5 +1,6 @@
 """build_problem: validation at the front door, closed-form initial guesses (registration by
-Kabsch, marker offsets by linear least squares), boxes, validation sets."""
+Kabsch, marker offsets by linear least squares), boxes (widened by what a free parameter absorbs
+of the held ones), validation sets."""
 
 from __future__ import annotations
 
@@ -12,9 +13,13 @@ import pytest
 from kinecal.calib import robots
 from kinecal.calib.error_model import ErrorModelOptions
 from kinecal.calib.errors import InvalidInput, NotIdentifiable
+from kinecal.calib.identify import solve
+from kinecal.calib.identify.base import FreeView
+from kinecal.calib.identify.pso import swarm_box
 from kinecal.calib.measurements import MeasurementSet
 from kinecal.calib.model import RobotModel
-from kinecal.calib.problem import build_problem, fit_rigid
+from kinecal.calib.problem import BOX_HALF_WIDTH, CalibrationProblem, build_problem, fit_rigid
+from kinecal.calib.simulate import TABLE3_MM_DEG, paper_truth
 
 
 @pytest.fixture(scope="module")
@@ -91,10 +96,18 @@ def test_given_guesses_are_used(ur: RobotModel) -> None:
 def test_free_box_and_specs(ur: RobotModel) -> None:
     pr = build_problem(ur, _ms(ur, 30), error_model="joint-placement")
     half = dict(zip(pr.names, pr.upper - pr.x0, strict=True))
-    assert half["elbow_joint.tx"] == pytest.approx(2e-3)
-    assert half["elbow_joint.rz"] == pytest.approx(math.radians(1))
-    assert half["T_tracker_base.tx"] == pytest.approx(20e-3)
-    assert half["marker.x"] == pytest.approx(5e-3)
+    one_deg = math.radians(1)
+    # parameters that absorb nothing keep the nominal half-widths
+    assert half["elbow_joint.tz"] == pytest.approx(2e-3)
+    assert half["elbow_joint.rz"] == pytest.approx(one_deg)
+    # the others are widened by what they absorb (combinations in test_identifiability):
+    # elbow_joint.tx - 0.612*(elbow, wrist_1, wrist_2).ry: upper arm 612 mm times three ±1°
+    assert half["elbow_joint.tx"] == pytest.approx(2e-3 + 3 * 0.612 * one_deg, rel=1e-6)
+    # T_tracker_base.tx + shoulder_pan_joint.tx - 0.1273*shoulder_pan_joint.ry (shoulder height)
+    assert half["T_tracker_base.tx"] == pytest.approx(20e-3 + 2e-3 + 0.1273 * one_deg, rel=1e-6)
+    # marker.x - 0.15*wrist_3_joint.ry: the marker is 150 mm along the tool y axis
+    assert half["marker.x"] == pytest.approx(5e-3 + 0.15 * one_deg, rel=1e-6)
+    assert np.allclose(pr.lower, pr.x0 - (pr.upper - pr.x0), rtol=0, atol=1e-15)
     assert np.all(pr.lower < pr.x0) and np.all(pr.free <= pr.identifiable)
     assert not pr.free.flags.writeable and not pr.x0.flags.writeable
     x = pr.expand(np.ones(int(pr.free.sum())))
@@ -173,3 +186,148 @@ def test_fit_rigid_recovers_a_transform() -> None:
     T = pin.exp6(rng.normal(size=6)).homogeneous
     b = a @ T[:3, :3].T + T[:3, 3]
     assert np.abs(fit_rigid(a, b) - T).max() < 1e-12
+
+
+# ------------------------------------------------------------------------------------------
+# the default PSO box and the effective truth of parameters that absorb held ones
+
+
+def _sm_ms(m: int, truth: RobotModel | None = None, seed: int = 7) -> MeasurementSet:
+    sm = robots.load("space-manipulator")
+    q = sm.random_configurations(m, np.random.default_rng(seed))
+    pts = (truth or sm).positions(q)  # the flange origin, base frame, noise-free
+    return MeasurementSet.create(sm.joint_names, q, pts, frame="base")
+
+
+def _nominal_half(pr: CalibrationProblem) -> np.ndarray:
+    return np.array([BOX_HALF_WIDTH[(p.group, p.unit)] for p in pr.parameters])
+
+
+def _table3_delta(pr: CalibrationProblem) -> np.ndarray:
+    """Table 3 minus the nominal table in the problem's plain-DH parameters (SI)."""
+    sm = pr.model
+    assert sm.dh is not None
+    x = np.zeros(pr.n_parameters)
+    for i, (nom, row) in enumerate(zip(sm.dh.joints, TABLE3_MM_DEG, strict=True)):
+        th, d, a, al = row
+        x[pr.names.index(f"theta{i + 1}")] = math.radians(th) - nom.theta
+        x[pr.names.index(f"d{i + 1}")] = d * 1e-3 - nom.d
+        x[pr.names.index(f"a{i + 1}")] = a * 1e-3 - nom.a
+        x[pr.names.index(f"alpha{i + 1}")] = math.radians(al) - nom.alpha
+    return x
+
+
+def test_box_half_width_is_the_absorption_formula() -> None:
+    """Plain DH on the space manipulator: d2 estimates d2 - d3 + d4 (parallel axes 2-3-4), d5
+    estimates d5 + 0.157*alpha6 and a6 estimates a6 - 0.157*theta5 (flange distance |d6| =
+    157 mm): half_s + Σ |c_su| half_u by hand; everything else keeps the nominal box."""
+    pr = build_problem(
+        robots.load("space-manipulator"),
+        _sm_ms(40),
+        error_model=ErrorModelOptions(kind="dh", markers=False, hayati=False),
+    )
+    half = dict(zip(pr.names, pr.upper - pr.x0, strict=True))
+    one_deg = math.radians(1)
+    assert half["d2"] == pytest.approx(2e-3 + 1.0 * 2e-3 + 1.0 * 2e-3, rel=1e-9)
+    assert half["d5"] == pytest.approx(2e-3 + 0.157 * one_deg, rel=1e-9)
+    assert half["a6"] == pytest.approx(2e-3 + 0.157 * one_deg, rel=1e-9)
+    nominal = _nominal_half(pr)
+    for n, h, h0 in zip(pr.names, pr.upper - pr.x0, nominal, strict=True):
+        if n not in ("d2", "d5", "a6"):
+            assert h == pytest.approx(h0, rel=1e-9), n
+    # the held parameters themselves (not free) keep their nominal half-widths
+    for n in pr.identifiability.unidentifiable:
+        assert half[n] == nominal[pr.names.index(n)]
+    # the same numbers from the formula and the coefficients of the identifiability result
+    C = pr.identifiability.absorption_matrix()
+    sel = [pr.names.index(n) for n in pr.identifiability.selected]
+    uni = [pr.names.index(n) for n in pr.identifiability.unidentifiable]
+    expect = nominal.copy()
+    expect[sel] += np.abs(C) @ nominal[uni]
+    assert np.allclose(pr.upper - pr.x0, expect, rtol=1e-14, atol=0)
+
+
+def test_box_is_nominal_without_held_parameters() -> None:
+    sm = robots.load("space-manipulator")
+    ms = _sm_ms(40)
+    # Hayati rows, the three wrist parameters fixed: rank 21 of 21, nothing unidentifiable
+    opts = ErrorModelOptions(kind="dh", markers=False, fixed=("theta5", "theta6", "alpha6"))
+    pr = build_problem(sm, ms, error_model=opts)
+    assert pr.identifiability.unidentifiable == ()
+    assert np.array_equal(pr.upper, _nominal_half(pr)) and np.array_equal(pr.lower, -pr.upper)
+    # "all-ridge": the unidentifiable parameters are free (nothing held): nominal box
+    ridge = build_problem(
+        sm, ms, error_model=ErrorModelOptions(kind="dh", markers=False, selection="all-ridge")
+    )
+    assert ridge.identifiability.unidentifiable == ("theta5", "theta6", "alpha6")
+    assert np.array_equal(ridge.upper, _nominal_half(ridge))
+    # a fixed parameter is not a candidate and widens nothing: alpha6 fixed, d5 back to ±2 mm,
+    # a6 still absorbs theta5
+    one = build_problem(
+        sm, ms, error_model=ErrorModelOptions(kind="dh", markers=False, fixed=("alpha6",))
+    )
+    half = dict(zip(one.names, one.upper, strict=True))
+    assert half["d5"] == pytest.approx(2e-3, rel=1e-9)
+    assert half["a6"] == pytest.approx(2e-3 + 0.157 * math.radians(1), rel=1e-9)
+
+
+def test_effective_table3_truth_lies_in_the_box() -> None:
+    """Plain DH, Table 3 truth: the projection of the truth onto the identified parameters,
+    x_s + Σ_u c_su x_u, lies inside [lower, upper]; d5's (≈ 3.8 mm) is outside the nominal ±2 mm."""
+    truth = paper_truth()
+    pr = build_problem(
+        robots.load("space-manipulator"),
+        _sm_ms(40, truth),
+        error_model=ErrorModelOptions(kind="dh", markers=False, hayati=False),
+    )
+    x_true = _table3_delta(pr)
+    q = pr.measurements.q
+    assert np.abs(pr.apply(x_true).positions(q) - truth.positions(q)).max() < 1e-12
+    info = pr.identifiability
+    sel = np.array([pr.names.index(n) for n in info.selected])
+    uni = np.array([pr.names.index(n) for n in info.unidentifiable])
+    assert np.array_equal(np.flatnonzero(pr.free), sel)
+    eff = x_true[sel] + info.absorption_matrix() @ x_true[uni]
+    assert np.all(pr.lower[sel] <= eff) and np.all(eff <= pr.upper[sel])
+    d5 = eff[list(info.selected).index("d5")]
+    # Δd5 + |d6| Δalpha6 = 0.56 mm + 0.157 m/rad · 1.17°
+    assert d5 == pytest.approx(0.56e-3 + 0.157 * math.radians(1.17), rel=1e-9)
+    assert d5 > BOX_HALF_WIDTH[("dh", "m")]
+    d2 = eff[list(info.selected).index("d2")]
+    assert d2 == pytest.approx((-128.22 + 128) * 1e-3 - 0.37e-3 - 0.96e-3, rel=1e-9)
+
+
+def test_noise_free_fit_of_scenario_s_lies_in_the_box() -> None:
+    """The bench's scenario S (Hayati rows, 45 poses, Table 3): the least-squares fit to the
+    noise-free points (what an exact identifier returns) is inside the default box, which the
+    nominal ±2 mm box is not (d5)."""
+    truth = paper_truth()
+    pr = build_problem(
+        robots.load("space-manipulator"),
+        _sm_ms(45, truth, seed=0),
+        error_model=ErrorModelOptions(kind="dh", markers=False),
+    )
+    assert pr.identifiability.unidentifiable == ("theta5", "theta6", "alpha6")
+    fit = solve(pr, "lm")
+    assert fit.status == "converged"
+    # held parameters at nominal cannot fit exactly (second order, |d6| α6²/2 ≈ 33 µm)
+    x = fit.x
+    assert np.all(pr.lower <= x) and np.all(x <= pr.upper)
+    d5 = pr.names.index("d5")
+    assert x[d5] > BOX_HALF_WIDTH[("dh", "m")]
+
+
+def test_box_overrides_still_win() -> None:
+    pr = build_problem(
+        robots.load("space-manipulator"),
+        _sm_ms(45),
+        error_model=ErrorModelOptions(kind="dh", markers=False),
+    )
+    view = FreeView(pr)
+    names = [pr.names[int(i)] for i in view.index]
+    lo, hi = swarm_box(view, (("d5", 1e-3), ("dh.rad", math.radians(3))))
+    box = dict(zip(names, zip(lo, hi, strict=True), strict=True))
+    assert box["d5"] == (-1e-3, 1e-3)
+    assert box["theta1"] == (-math.radians(3), math.radians(3))
+    # a6 is not overridden: the widened default
+    assert box["a6"][1] == pytest.approx(2e-3 + 0.157 * math.radians(1), rel=1e-9)

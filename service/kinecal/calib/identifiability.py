@@ -14,10 +14,14 @@ On the candidate columns (parameters not held fixed):
   robot geometry, so the geometry keeps its nominal values where the others absorb it), the
   first ``rank`` pivots;
 * every other candidate is *unidentifiable*: held at nominal, its effect is absorbed by the
-  selected ones. Solving ``Js_S c = Js_u`` says how: the value identified for a selected
-  parameter s estimates ``s + Σ_u c_su · u`` (e.g. ``d2 - d3 + d4`` for three parallel axes);
-  these strings are :attr:`Identifiability.combinations`. Coefficients are in SI (m/rad where a
-  length absorbs an angle). A candidate whose column is zero has no effect at all (``no_effect``).
+  selected ones. Solving ``Js_S Cs = Js_u`` (least squares) says how: with the unscaled
+  coefficients ``c_su = Cs_su · scale_s / scale_u`` (unit of s per unit of u; ``J_S c = J_u``),
+  the value identified for a selected parameter s estimates ``s + Σ_u c_su · u`` (e.g.
+  ``d2 - d3 + d4`` for three parallel axes). The terms with ``|Cs_su| > 0.01`` (1 % in 1 mm /
+  1 mrad units) are named in the strings :attr:`Identifiability.combinations` (coefficients in
+  SI: m/rad where a length absorbs an angle); every coefficient is :func:`absorption`, kept as
+  :attr:`Identifiability.absorption`. A candidate whose column is zero has no effect at all
+  (``no_effect``).
 """
 
 from __future__ import annotations
@@ -52,6 +56,13 @@ class Identifiability:
             something).
         rtol: relative singular-value threshold used for the rank.
         n_poses: number of poses m.
+        absorption: (len(selected), len(unidentifiable)) as nested tuples, the unscaled
+            coefficients ``c_su`` of :func:`absorption` (SI: unit of the selected parameter per
+            unit of the held one, e.g. m/rad for ``d5 + 0.157*alpha6``): the value identified for
+            ``selected[a]`` estimates ``s + Σ_b absorption[a][b] · unidentifiable[b]``. Every
+            term, including those below the 1 % naming threshold of ``combinations``; ``()``
+            when nothing is selected. Not part of :meth:`to_dict`; :meth:`absorption_matrix`
+            gives it as an array.
     """
 
     rank: int
@@ -65,6 +76,15 @@ class Identifiability:
     combinations: tuple[str, ...]
     rtol: float
     n_poses: int
+    absorption: tuple[tuple[float, ...], ...] = ()
+
+    def absorption_matrix(self) -> Array:
+        """(len(selected), len(unidentifiable)) :attr:`absorption` as a read-only array (SI)."""
+        out = np.zeros((len(self.selected), len(self.unidentifiable)))
+        if self.absorption:
+            out[:] = np.array(self.absorption, dtype=float).reshape(out.shape)
+        out.flags.writeable = False
+        return out
 
     def to_dict(self) -> dict[str, object]:
         """JSON-safe dict (the ``identifiability`` block of a result)."""
@@ -91,6 +111,40 @@ def _fmt_coef(c: float, name: str) -> str:
     if abs(a - 1.0) < 1e-6:
         return f" {sign} {name}"
     return f" {sign} {a:.4g}*{name}"
+
+
+def absorption(
+    J: Array,
+    scales: Array,
+    selected: Sequence[int] | NDArray[np.integer[Any]],
+    unidentifiable: Sequence[int] | NDArray[np.integer[Any]],
+) -> Array:
+    """What the selected parameters absorb of the ones held at nominal (unscaled, SI).
+
+    Solves ``Js_S Cs = Js_u`` in least squares on the scaled columns ``Js = J · diag(scales)``
+    and returns ``c_su = Cs_su · scale_s / scale_u`` (then ``J_S c = J_u`` on the unscaled
+    columns): to first order, holding ``u`` at nominal while its true deviation is ``Δu`` makes
+    the value identified for ``s`` equal to ``Δs + Σ_u c_su Δu`` (the *effective* truth of s).
+
+    Args:
+        J: (R, P) identification Jacobian (m per SI unit).
+        scales: (P,) column scales (SI).
+        selected: column indices of the identified parameters (their columns independent).
+        unidentifiable: column indices of the parameters held at nominal.
+
+    Returns:
+        (len(selected), len(unidentifiable)) coefficients, unit of s per unit of u (m/m, rad/rad,
+        m/rad or rad/m); zeros-sized when either side is empty.
+    """
+    sel = np.asarray(selected, dtype=np.int64)
+    uni = np.asarray(unidentifiable, dtype=np.int64)
+    if sel.size == 0 or uni.size == 0 or J.shape[0] == 0:
+        return np.zeros((sel.size, uni.size))
+    JS = J[:, sel] * scales[sel][None, :]
+    JU = J[:, uni] * scales[uni][None, :]
+    Cs = np.linalg.lstsq(JS, JU, rcond=None)[0]
+    C: Array = Cs * scales[sel][:, None] / scales[uni][None, :]
+    return C
 
 
 def analyze(
@@ -160,19 +214,20 @@ def analyze(
         names[int(cand[j])] for j in range(cand.size) if not ident[cand[j]] and col_norm[j] <= tol
     )
     combos: list[str] = []
-    if uni and rank > 0:
-        JS = J[:, sel] * scales[sel][None, :]
-        JU = J[:, uni] * scales[uni][None, :]
-        Cs, *_ = np.linalg.lstsq(JS, JU, rcond=None)  # scaled: JS·Cs = JU
-        # unscaled coefficient: Δs_identified = Δs + Σ_u c_su Δu, c_su = Cs_su·scale_u/scale_s
-        # only terms that carry at least 1 % of a held parameter (in 1 mm / 1 mrad units) are
-        # named: below that, the identified value is the parameter itself for any practical use
+    coef: tuple[tuple[float, ...], ...] = ()
+    if rank > 0:
+        # Δs_identified = Δs + Σ_u c_su Δu (unscaled, SI)
+        C = absorption(J, scales, sel, uni)
+        coef = tuple(tuple(float(v) for v in row) for row in C)
+        # only terms that carry at least 1 % of a held parameter (in 1 mm / 1 mrad units, i.e.
+        # the scaled coefficient c_su·scale_u/scale_s) are named: below that, the identified
+        # value is the parameter itself for any practical use
         for a, s in enumerate(sel):
             terms = []
             for b, u in enumerate(uni):
-                if abs(Cs[a, b]) > 1e-2 and col_norm[np.searchsorted(cand, u)] > tol:
-                    c = Cs[a, b] * scales[u] / scales[s]
-                    terms.append(_fmt_coef(float(c), names[u]))
+                scaled = C[a, b] * scales[u] / scales[s]
+                if abs(scaled) > 1e-2 and col_norm[np.searchsorted(cand, u)] > tol:
+                    terms.append(_fmt_coef(float(C[a, b]), names[u]))
             if terms:
                 combos.append(names[s] + "".join(terms))
     nz = sv[:rank]
@@ -190,6 +245,7 @@ def analyze(
         combinations=tuple(combos),
         rtol=rtol,
         n_poses=n_poses,
+        absorption=coef,
     )
     ident.flags.writeable = False
     return info, ident

@@ -158,8 +158,15 @@ class CalibrationProblem:
         fixed: (P,) held by the options. identifiable: (P,) selected by QR on the real poses.
         free: (P,) parameters a solver changes: identifiable & not fixed (``"identifiable"``)
             or all not fixed (``"all-ridge"``).
-        lower, upper: (P,) default PSO box in delta coordinates (±2 mm, ±1° geometry; ±20 mm,
-            ±2° registration around its guess; ±5 mm markers).
+        lower, upper: (P,) default PSO box in delta coordinates, ``x0 ± half``. The nominal
+            half-width ``half_p`` is :data:`BOX_HALF_WIDTH` (±2 mm, ±1° geometry; ±20 mm, ±2°
+            registration around its guess; ±5 mm markers). A free parameter s that absorbs
+            parameters held at nominal (candidates, i.e. not fixed, that are unidentifiable and
+            not free) estimates ``s + Σ_u c_su · u`` (:attr:`Identifiability.absorption`, SI),
+            so its half-width is ``half_s + Σ_u |c_su| · half_u`` (same unit as s): the box
+            then contains the effective truth for every truth inside the nominal boxes. Without
+            held parameters (none unidentifiable, or ``"all-ridge"``) the box is the nominal
+            one; ``PSOOptions.box`` / ``PSOLMOptions.box`` overrides still replace it.
         weights: (R,) per-residual weights (∝ 1/σ, RMS 1 on measurement rows; 1 on ridge rows).
         identifiability: rank, singular values, O1, unidentifiable names, combinations.
         warnings: what was noticed while building (Hayati rows, guesses, degenerate poses).
@@ -439,6 +446,32 @@ def _marker_array(guess: Any, markers: Sequence[str]) -> Array:
     return arr
 
 
+def box_half_widths(
+    parameters: Sequence[ParameterSpec], info: Identifiability, *, held: NDArray[np.bool_]
+) -> Array:
+    """(P,) PSO box half-widths, SI (the unit of each parameter).
+
+    ``half_p`` from :data:`BOX_HALF_WIDTH`, widened for each selected parameter s by what it
+    absorbs of the ``held`` ones (P,) bool (parameters held at nominal although they act on the
+    points): ``half_s + Σ_u |c_su| · half_u`` with ``c_su`` from :attr:`Identifiability.absorption`.
+    A held parameter u has a true deviation within ±half_u, and s then estimates ``s + Σ c_su u``
+    (to first order), so this is the smallest box (per coordinate) that contains every such
+    effective truth. Without held parameters the nominal half-widths are returned unchanged.
+    """
+    half = np.array([BOX_HALF_WIDTH[(p.group, p.unit)] for p in parameters])
+    index = {p.name: i for i, p in enumerate(parameters)}
+    sel = np.array([index[n] for n in info.selected], dtype=np.int64)
+    uni = np.array([index[n] for n in info.unidentifiable], dtype=np.int64)
+    if sel.size == 0 or uni.size == 0:
+        return half
+    keep = np.asarray(held, dtype=bool)[uni]
+    if not keep.any():
+        return half
+    C = info.absorption_matrix()[:, keep]
+    half[sel] = half[sel] + np.abs(C) @ half[uni[keep]]
+    return half
+
+
 def build_problem(
     model: RobotModel,
     measurements: MeasurementSet,
@@ -574,7 +607,7 @@ def build_problem(
         ridge_idx = np.flatnonzero(free)
     ridge_w = math.sqrt(opts.ridge) * RIDGE_LENGTH_M / scales[ridge_idx]
     weights = np.concatenate([wmeas, np.ones(ridge_idx.size)])
-    half = np.array([BOX_HALF_WIDTH[(p.group, p.unit)] for p in em.parameters])
+    half = box_half_widths(em.parameters, info, held=candidates & ~free)
     lower, upper = x0 - half, x0 + half
     ev_val = ChainEvaluator.create(em.chain, val.q, P) if val is not None else None
     return CalibrationProblem(
