@@ -8,7 +8,11 @@
 2. ``--jobs`` jobs (45-pose ``lm``) submitted by ``--clients`` concurrent clients that poll
    their pending jobs (one round every ``--poll-s``): every job must end ``succeeded``, none
    lost or duplicated; jobs/s and p50/p99 of ``GET /v1/jobs/{id}`` while the workers are busy,
-   as the clients see it and inside the service (``Server-Timing``) (target p99 ≤ 50 ms).
+   as the clients see it and inside the service (``Server-Timing``) (target p99 ≤ 50 ms); and
+   as one more client sees it that is not part of the load generator: a single-threaded probe
+   in a process of its own that submits a job and polls it every ``--poll-s`` until it ends,
+   again and again, while the load runs (the load's 20 client threads share one interpreter
+   and its GIL, so their own waits are part of what they measure).
 3. RSS of the service process (and of its workers) after the first 10 of those jobs and after
    all of them (target: within 20 %).
 """
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import socket
 import statistics
@@ -168,6 +173,30 @@ def bench_latency(
     return times, {k: statistics.median(v) for k, v in stages.items()}
 
 
+def probe_main(url: str, robot: str, ms: str, poll_s: float, stop: Any, out: Any) -> None:
+    """The probe client (own process, one thread): submit, poll until it ends, repeat until
+    ``stop`` is set; puts (GET latencies ms, Server-Timing ms, jobs submitted) on ``out``."""
+    seen: list[float] = []
+    inside: list[float] = []
+    jobs = 0
+    with httpx.Client(base_url=url, timeout=30) as c:
+        while not stop.is_set():
+            body = {"robot_id": robot, "measurement_id": ms, "method": "lm", "seed": 10**6 + jobs}
+            r = c.post("/v1/jobs", json=body)
+            assert r.status_code == 202, r.text
+            jobs += 1
+            job = r.json()["id"]
+            while True:
+                t0 = time.perf_counter()
+                r = c.get(f"/v1/jobs/{job}")
+                seen.append((time.perf_counter() - t0) * 1e3)
+                inside.append(float(r.headers["server-timing"].split("dur=")[1]))
+                if r.json()["status"] in TERMINAL:
+                    break
+                time.sleep(poll_s)
+    out.put((seen, inside, jobs))
+
+
 def bench_throughput(
     url: str, robot: str, ms: str, n_jobs: int, n_clients: int, server_pid: int, poll_s: float
 ) -> dict[str, Any]:
@@ -233,6 +262,10 @@ def bench_throughput(
         ).json()["total"]
     threads = [threading.Thread(target=client_main, args=(k,)) for k in range(n_clients)]
     watcher = threading.Thread(target=watch_rss)
+    ctx = multiprocessing.get_context("spawn")
+    stop, out = ctx.Event(), ctx.Queue()
+    probe = ctx.Process(target=probe_main, args=(url, robot, ms, poll_s, stop, out))
+    probe.start()
     for t in threads:
         t.start()
     watcher.start()
@@ -241,6 +274,9 @@ def bench_throughput(
     for t in threads:
         t.join()
     elapsed = time.perf_counter() - t0
+    stop.set()
+    probe_seen, probe_inside, probe_jobs = out.get(timeout=60)
+    probe.join(timeout=10)
     watcher.join(timeout=5)
     with httpx.Client(base_url=url, timeout=30) as c:
         total = c.get("/v1/jobs", params={"robot_id": robot, "limit": 1}).json()["total"]
@@ -257,6 +293,11 @@ def bench_throughput(
         "get_rate": len(latencies) / elapsed,
         "server_p50_ms": pct(server_side, 50),
         "server_p99_ms": pct(server_side, 99),
+        "probe_n": len(probe_seen),
+        "probe_jobs": probe_jobs,
+        "probe_p50_ms": pct(probe_seen, 50),
+        "probe_p99_ms": pct(probe_seen, 99),
+        "probe_server_p99_ms": pct(probe_inside, 99),
         "rss_api_10": rss_after_10.get("api", float("nan")),
         "rss_workers_10": rss_after_10.get("workers", float("nan")),
         "rss_api_all": rss_mib(server_pid),
@@ -323,7 +364,7 @@ def main() -> int:
         finally:
             process.terminate()
             process.wait(timeout=30)
-    expected_total = args.latency_runs + 2 + tp["jobs"]
+    expected_total = args.latency_runs + 2 + tp["jobs"] + tp["probe_jobs"]
     print(
         f"machine: {os.cpu_count()} cores, load average {load_average()} at the end; "
         f"workers: {args.workers}; SQLite; uvicorn"
@@ -341,7 +382,10 @@ def main() -> int:
         f"p50 {tp['get_p50_ms']:.1f} ms, p99 {tp['get_p99_ms']:.1f} ms as the clients see it; "
         f"p50 {tp['server_p50_ms']:.1f} ms, p99 {tp['server_p99_ms']:.1f} ms inside the "
         f"service (Server-Timing); {tp['get_n']} GETs ({tp['get_rate']:.0f}/s, each client "
-        f"polling its pending jobs every {args.poll_s:g} s)"
+        f"polling its pending jobs every {args.poll_s:g} s); the probe client (own process): "
+        f"p50 {tp['probe_p50_ms']:.1f} ms, p99 {tp['probe_p99_ms']:.1f} ms as it sees it, "
+        f"p99 {tp['probe_server_p99_ms']:.1f} ms inside ({tp['probe_n']} GETs of its "
+        f"{tp['probe_jobs']} jobs)"
     )
     print(
         f"2b. workers idle, {args.clients} clients polling ended jobs ({idle['n']:.0f} GETs, "

@@ -235,3 +235,28 @@ def _not_zombie(pid: int) -> bool:
     except OSError:
         return False
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+class FakeRunner:
+    """Records what the routes ask for; runs nothing."""
+
+    name = "fake"
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, str]] = []
+        self.ok = True
+
+    def start(self) -> None:
+        self.calls.append(("start", ""))
+
+    def submit(self, job_id: str) -> None:
+        self.calls.append(("submit", job_id))
+
+    def cancel(self, job_id: str) -> None:
+        self.calls.append(("cancel", job_id))
+
+    def stop(self) -> None:
+        self.calls.append(("stop", ""))
+
+    def health(self) -> dict[str, Any]:
+        return {"ok": self.ok, "name": self.name}

@@ -4,11 +4,11 @@ from ``KINECAL_*``."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
 from kinecal_testkit import (
+    FakeRunner,
     dh_table,
     measurement_body,
     perturbed_table,
@@ -20,31 +20,6 @@ from kinecal.api import create_app
 from kinecal.jobs import JobRunner
 from kinecal.settings import Settings
 from kinecal.store import Database, JobRepository
-
-
-class FakeRunner:
-    """Records what the routes ask for; runs nothing."""
-
-    name = "fake"
-
-    def __init__(self) -> None:
-        self.calls: list[tuple[str, str]] = []
-        self.ok = True
-
-    def start(self) -> None:
-        self.calls.append(("start", ""))
-
-    def submit(self, job_id: str) -> None:
-        self.calls.append(("submit", job_id))
-
-    def cancel(self, job_id: str) -> None:
-        self.calls.append(("cancel", job_id))
-
-    def stop(self) -> None:
-        self.calls.append(("stop", ""))
-
-    def health(self) -> dict[str, Any]:
-        return {"ok": self.ok, "name": self.name}
 
 
 def test_routes_use_the_runner_protocol_only(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from ..settings import Settings
 from ..store import Database
 from .convert import TerminalJobCache
 from .errors import BodySizeLimit, ServerTiming, install_error_handlers
+from .polling import PollFastPath
 from .routes import health, jobs, measurements, plans, robots
 from .schemas import Problem
 
@@ -129,6 +130,7 @@ def create_app(settings: Settings | None = None, *, runner: JobRunner | None = N
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, limit=settings.max_request_bytes)
     app.add_middleware(ServerTiming)
+    app.add_middleware(PollFastPath, state=app.state)  # outermost: before routing
     for module in (health, robots, plans, measurements, jobs):
         app.include_router(module.router)
     app.openapi = _with_problems(app)  # type: ignore[method-assign]

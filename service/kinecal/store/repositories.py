@@ -75,6 +75,14 @@ class MeasurementRepository:
     def get(self, measurement_id: str) -> MeasurementRow | None:
         return self.session.get(MeasurementRow, measurement_id)
 
+    def robot_of(self, measurement_id: str) -> str | None:
+        """The robot id of a measurement set (None: no such set), without loading its data:
+        the job submission check, where the set's JSON would cost more than the rest."""
+        robot: str | None = self.session.scalar(
+            select(MeasurementRow.robot_id).where(MeasurementRow.id == measurement_id)
+        )
+        return robot
+
     def add(self, row: MeasurementRow) -> tuple[MeasurementRow, bool]:
         """Insert ``row`` unless it exists (same id = same robot and content); (row, created)."""
         existing = self.session.get(MeasurementRow, row.id)

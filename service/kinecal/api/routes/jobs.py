@@ -9,12 +9,10 @@ runner by id. Routes never run a job.
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
-from sqlalchemy.orm import Session
 
 from ...calib.errors import CalibError, InvalidInput, UnknownMethod, UnknownRobot
 from ...jobs.pipeline import (
@@ -25,11 +23,12 @@ from ...jobs.pipeline import (
     load_robot,
     validate,
 )
-from ...store import TERMINAL_STATUSES, JobRepository, JobRow, MeasurementRepository
+from ...store import JobRepository, JobRow, MeasurementRepository
 from ...store.repositories import new_id
-from ..convert import TerminalJobCache, job_document, job_public, located
+from ..convert import job_public, located
 from ..deps import DatabaseDep, RunnerDep, SettingsDep
 from ..errors import ApiError, conflict, not_found
+from ..polling import poll_job
 from ..schemas import JobCreate, JobList, JobPublic, JobStatus
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -79,12 +78,12 @@ def create_job(
             ident = getattr(body, field)
             if ident is None:
                 continue
-            ms_row = repo.get(ident)
-            if ms_row is None:
+            owner = repo.robot_of(ident)
+            if owner is None:
                 raise not_found("measurement set", ident, loc=["body", field])
-            if ms_row.robot_id != body.robot_id:
+            if owner != body.robot_id:
                 raise InvalidInput(
-                    f"measurement set {ident!r} belongs to robot {ms_row.robot_id!r}, not to "
+                    f"measurement set {ident!r} belongs to robot {owner!r}, not to "
                     f"{body.robot_id!r}",
                     loc=["body", field],
                 )
@@ -170,39 +169,13 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobPublic, responses={404: {}})
-async def get_job(job_id: str, db: DatabaseDep, request: Request) -> Response:
+async def get_job(job_id: str, request: Request) -> Response:
     """Status, progress (phase, iteration, cost), timestamps, error, and the result JSON."""
-    # The polling hot path, so async with no thread hand-over where it can be avoided: an ended
-    # job's body comes from memory; otherwise one short read (``Database.read``: inline on a
-    # SQLite file, in a worker thread elsewhere).
-    cache: TerminalJobCache = request.app.state.job_cache
-    body = cache.get(job_id)
+    # The polling hot path (kinecal.api.polling; PollFastPath usually answers before routing).
+    body = await poll_job(request.app.state.db, request.app.state.job_cache, job_id)
     if body is None:
-        found = await db.read(lambda session: _job_body(session, job_id))
-        if found is None:
-            raise not_found("job", job_id, loc=["path", "job_id"])
-        body, ended = found
-        if ended:
-            cache.put(job_id, body)  # a job that ended never changes again
+        raise not_found("job", job_id, loc=["path", "job_id"])
     return Response(body, media_type="application/json")
-
-
-def _job_body(session: Session, job_id: str) -> tuple[bytes, bool] | None:
-    """The serialized job and whether it has ended (``None``: no such job). A running job is
-    read without its large outputs; an ended one in full, once per API process (cached)."""
-    repo = JobRepository(session)
-    state = repo.get_state(job_id)
-    if state is None:
-        return None
-    if state.status in TERMINAL_STATUSES:
-        row = repo.get(job_id)
-        assert row is not None  # jobs are never deleted
-        document = job_document(row)
-    else:  # the column row has JobRow's attribute names
-        document = job_public(state, with_result=False).model_dump(mode="json")
-    return json.dumps(document, separators=(",", ":")).encode(), document[
-        "status"
-    ] in TERMINAL_STATUSES
 
 
 @router.post(
