@@ -3,17 +3,10 @@
 A plan is the list of joint configurations to command, in order, with the predicted tool
 positions and a statement of how well they will identify the chosen error model.
 
-The paper's layered Fibonacci hemisphere:
-
-- layers, equidistant (eq 17): ``r_k = r_min + (k/m)(r_max − r_min)``; the m outer boundaries
-  are the layers, outermost first (:func:`layer_radii`);
-- allocation "outer-dense, inner-sparse" (eq 18):
-  ``N_k = ⌈N (1 − α) α^(k−1) / (1 − α^m)⌉``, k = 1 the outermost, with three roundings
-  (:func:`allocate`) and the constraints ``N ≥ m(m+1)/2``, ``N_1 > … > N_m``, ``N_m ≥ 3``;
-- Fibonacci points on each layer (eqs 19–21): ``θ_i = 2π i/φ``, ``ϕ_i = arccos(1 − 2i/(2N_k))``,
-  ``p_i = r (sin ϕ_i cos θ_i, sin ϕ_i sin θ_i, cos ϕ_i)``: one hemisphere, equal area per point
-  (:func:`fibonacci_hemisphere`), about a chosen centre and axis (default: the one of the
-  robot's workspace that reaches the most targets, :func:`choose_hemisphere`).
+The default strategy is the paper's layered Fibonacci hemisphere (equidistant layers, eq 17;
+"outer-dense, inner-sparse" allocation, eq 18; Fibonacci points, eqs 19–21; see
+:mod:`kinecal.calib.hemisphere`) about a chosen centre and axis (default: the one of the
+robot's workspace that reaches the most targets, :func:`choose_hemisphere`).
 
 Targets become joint configurations by position-only IK (:mod:`kinecal.calib.ik`); unreachable
 targets are reported per point and handled by an explicit policy (``drop``, ``nearest``,
