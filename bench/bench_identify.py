@@ -37,15 +37,7 @@ from kinecal.calib.identify import solve
 from kinecal.calib.measurements import MeasurementSet
 from kinecal.calib.model import RobotModel
 from kinecal.calib.problem import CalibrationProblem, build_problem
-
-TABLE3 = (
-    (0.25, -270.37, 0.32, 0.76),
-    (-90.22, -128.22, 0.79, 90.38),
-    (-0.23, -127.63, 248.77, 179.77),
-    (-89.78, -146.46, 208.14, 179.52),
-    (179.49, -166.44, 0.45, 89.29),
-    (0.73, -157.21, 0.23, 91.17),
-)
+from kinecal.calib.simulate import TABLE3_MM_DEG
 
 
 # ------------------------------------------------------------------------------- scenarios
@@ -121,7 +113,7 @@ def make_case(
     )
 
 
-def case_s(seed: int = 0, n_train: int = 45, n_val: int = 10, truth: Any = TABLE3) -> Case:
+def case_s(seed: int = 0, n_train: int = 45, n_val: int = 10, truth: Any = TABLE3_MM_DEG) -> Case:
     nominal = robots.load("space-manipulator")
     return make_case(
         nominal,

@@ -31,22 +31,14 @@ import numpy as np
 import pinocchio as pin
 
 from kinecal.calib import robots
-from kinecal.calib.dh import DHTable
 from kinecal.calib.error_model import ErrorModelOptions
 from kinecal.calib.identify import solve
 from kinecal.calib.measurements import MeasurementSet
 from kinecal.calib.model import RobotModel
 from kinecal.calib.problem import build_problem
 from kinecal.calib.sampling import PlanOptions, SamplingPlan, build_plan
+from kinecal.calib.simulate import paper_truth
 
-TABLE3 = (  # the paper's Table 3: theta (deg), d (mm), a (mm), alpha (deg)
-    (0.25, -270.37, 0.32, 0.76),
-    (-90.22, -128.22, 0.79, 90.38),
-    (-0.23, -127.63, 248.77, 179.77),
-    (-89.78, -146.46, 208.14, 179.52),
-    (179.49, -166.44, 0.45, 89.29),
-    (0.73, -157.21, 0.23, 91.17),
-)
 N_TRAIN = 45
 N_VAL = 10
 SEEDS = (0, 1, 2, 3, 4)
@@ -120,14 +112,6 @@ STRATEGIES: tuple[tuple[str, dict[str, Any]], ...] = (
 )
 
 
-def dh_truth(nominal: RobotModel) -> RobotModel:
-    assert nominal.dh is not None
-    d = nominal.dh.to_dict(length_unit="mm", angle_unit="deg")
-    for row, (th, dd, a, al) in zip(d["joints"], TABLE3, strict=True):
-        row.update(theta=th, d=dd, a=a, alpha=al)
-    return RobotModel.from_dh(DHTable.from_dict(d))
-
-
 def placement_truth(nominal: RobotModel, rng: np.random.Generator) -> RobotModel:
     out = []
     for j in nominal.joints:
@@ -168,7 +152,7 @@ class Row:
 
 def run_one(nominal: RobotModel, sc: Scenario, opts: dict[str, Any], seed: int) -> Row:
     rng = np.random.default_rng(10_000 + seed)
-    true = dh_truth(nominal) if sc.error_model.kind == "dh" else placement_truth(nominal, rng)
+    true = paper_truth(nominal) if sc.error_model.kind == "dh" else placement_truth(nominal, rng)
     q_val = nominal.random_configurations(N_VAL, rng)
     t = time.perf_counter()
     c0 = time.process_time()

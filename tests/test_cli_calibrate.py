@@ -8,30 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from kinecal.calib import robots
-from kinecal.calib.dh import DHTable
+from kinecal.calib import robots, simulate
 from kinecal.calib.measurements import MeasurementSet
-from kinecal.calib.model import RobotModel
 from kinecal.cli import main
 
-TABLE3 = (
-    (0.25, -270.37, 0.32, 0.76),
-    (-90.22, -128.22, 0.79, 90.38),
-    (-0.23, -127.63, 248.77, 179.77),
-    (-89.78, -146.46, 208.14, 179.52),
-    (179.49, -166.44, 0.45, 89.29),
-    (0.73, -157.21, 0.23, 91.17),
-)
 SIGMA = 1e-5
 
 
 @pytest.fixture(scope="module")
 def csvs(tmp_path_factory):
     nominal = robots.load("space-manipulator")
-    d = nominal.dh.to_dict(length_unit="mm", angle_unit="deg")
-    for row, (th, dd, a, al) in zip(d["joints"], TABLE3, strict=True):
-        row.update(theta=th, d=dd, a=a, alpha=al)
-    true = RobotModel.from_dh(DHTable.from_dict(d))
+    true = simulate.paper_truth(nominal)  # the paper's Table 3
     rng = np.random.default_rng(5)
     q = nominal.random_configurations(55, rng)
     clean = true.positions(q)

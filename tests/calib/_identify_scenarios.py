@@ -11,30 +11,11 @@ import numpy as np
 import pinocchio as pin
 
 from kinecal.calib import robots
-from kinecal.calib.dh import DHTable
 from kinecal.calib.error_model import ErrorModelOptions
 from kinecal.calib.measurements import MeasurementSet
 from kinecal.calib.model import RobotModel
 from kinecal.calib.problem import CalibrationProblem, build_problem
-
-#: The paper's Table 3: the actual robot (theta deg, d mm, a mm, alpha deg).
-TABLE3 = (
-    (0.25, -270.37, 0.32, 0.76),
-    (-90.22, -128.22, 0.79, 90.38),
-    (-0.23, -127.63, 248.77, 179.77),
-    (-89.78, -146.46, 208.14, 179.52),
-    (179.49, -166.44, 0.45, 89.29),
-    (0.73, -157.21, 0.23, 91.17),
-)
-
-
-def table3_robot() -> RobotModel:
-    nominal = robots.load("space-manipulator")
-    assert nominal.dh is not None
-    d = nominal.dh.to_dict(length_unit="mm", angle_unit="deg")
-    for row, (th, dd, a, al) in zip(d["joints"], TABLE3, strict=True):
-        row.update(theta=th, d=dd, a=a, alpha=al)
-    return RobotModel.from_dh(DHTable.from_dict(d))
+from kinecal.calib.simulate import paper_truth
 
 
 @dataclass(frozen=True)
@@ -87,7 +68,7 @@ def scenario_s(seed: int = 0, *, n_train: int = 45, n_val: int = 10, sigma: floa
     """S: space manipulator, truth = Table 3, point at the flange origin, base frame."""
     return make(
         robots.load("space-manipulator"),
-        table3_robot(),
+        paper_truth(),  # the paper's Table 3
         n_train=n_train,
         n_val=n_val,
         sigma=sigma,
