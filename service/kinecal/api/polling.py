@@ -35,14 +35,14 @@ def job_body(session: Session, job_id: str) -> tuple[bytes, bool] | None:
     state = repo.get_state(job_id)
     if state is None:
         return None
-    if state.status in TERMINAL_STATUSES:
+    ended = state.status in TERMINAL_STATUSES
+    if ended:
         row = repo.get(job_id)
         assert row is not None  # jobs are never deleted
         document = job_document(row)
     else:  # the column row has JobRow's attribute names
         document = job_public(state, with_result=False).model_dump(mode="json")
-    body = json.dumps(document, separators=(",", ":")).encode()
-    return body, document["status"] in TERMINAL_STATUSES
+    return json.dumps(document, separators=(",", ":")).encode(), ended
 
 
 async def poll_job(db: Database, cache: TerminalJobCache, job_id: str) -> bytes | None:
