@@ -7,8 +7,16 @@ expressed either in the robot base frame (``frame="base"``) or in the tracker's 
 
 Everything inside is SI: joint values in rad (revolute) or m (prismatic), points in m, ``sigma``
 in m (per-axis standard deviation of each point). A marker that was not seen in a pose (beam
-lost) is NaN in ``points``. Sets are validated once, at creation, and then immutable (arrays are
-read-only).
+lost) is NaN in ``points``.
+
+6-DoF measurements (a tracker probe, a motion-capture rigid body) add the orientation of each
+marker's frame in the measurement frame: ``orientations`` (m, k, 4) unit quaternions, NaN where
+a marker reported no orientation (:attr:`MeasurementSet.rotations` gives matrices), weighted
+against the points by ``sigma_rotation`` (m, k), the per-axis standard deviation of the rotation
+in rad. A set with orientations always carries both σ's: without them rotation (rad) and
+position (m) residuals cannot be weighed against each other.
+
+Sets are validated once, at creation, and then immutable (arrays are read-only).
 
 The kinecal CSV, JSON records and tracker files are read by :mod:`kinecal.calib.data.readers`
 (one tokenizer, one number parser, one rule for missing readings); :meth:`MeasurementSet.to_csv`
@@ -32,6 +40,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidInput
 from ..units import angle_scale, length_scale
+from .orientation import (
+    check_rotations,
+    matrix_quaternion,
+    normalised_quaternions,
+    quaternion_matrix,
+)
 
 Frame = Literal["base", "tracker"]
 FRAMES: tuple[str, ...] = ("base", "tracker")
@@ -59,6 +73,10 @@ class MeasurementSet:
         frame: ``"base"`` (points in the robot base frame) or ``"tracker"`` (tracker frame).
         pose_ids: (m,) unique pose identifiers.
         warnings: things noticed while reading (lost beams, ...).
+        orientations: (m, k, 4) unit quaternions ``(w, x, y, z)``, ``w >= 0``, of each marker's
+            frame in ``frame`` (6-DoF measurements), NaN where none was reported; None for a
+            set of points only. :attr:`rotations` gives them as matrices.
+        sigma_rotation: (m, k) per-axis σ of each orientation, rad; None without orientations.
     """
 
     joint_names: tuple[str, ...]
@@ -69,6 +87,8 @@ class MeasurementSet:
     frame: Frame
     pose_ids: tuple[str, ...]
     warnings: tuple[str, ...] = field(default=())
+    orientations: NDArray[np.float64] | None = field(default=None)
+    sigma_rotation: NDArray[np.float64] | None = field(default=None)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -83,6 +103,8 @@ class MeasurementSet:
         sigma: ArrayLike | float | None = None,
         pose_ids: Sequence[str] | None = None,
         warnings: Iterable[str] = (),
+        orientations: ArrayLike | None = None,
+        sigma_rotation: ArrayLike | float | None = None,
     ) -> MeasurementSet:
         """Validate and freeze a measurement set (all arguments SI).
 
@@ -95,6 +117,11 @@ class MeasurementSet:
             markers: k marker names (default ``("marker",)`` for one marker, ``m1..mk``).
             sigma: per-axis σ in m: scalar, (m,), or (m, k); positive and finite; None = equal.
             pose_ids: m unique ids (default ``"1".."m"``).
+            orientations: (m, k, 3, 3) rotation matrices or (m, k, 4) unit quaternions
+                ``(w, x, y, z)`` of each marker's frame in ``frame`` ((m, 3, 3) / (m, 4) for one
+                marker); NaN where no orientation was reported; only where the point was seen.
+                Needs ``sigma`` and ``sigma_rotation``.
+            sigma_rotation: per-axis σ of the orientations in rad: scalar, (m,) or (m, k).
         """
         names = tuple(str(n) for n in joint_names)
         if len(names) == 0:
@@ -111,6 +138,7 @@ class MeasurementSet:
         seen = _seen(pa, mk)
         ids = _pose_ids(pose_ids, m)
         sg = None if sigma is None else _readonly(_sigma_array(sigma, m, mk))
+        rot, sr = _orientation_arrays(orientations, sigma_rotation, seen, mk, sg is not None)
         return cls(
             joint_names=names,
             q=_readonly(qa),
@@ -120,6 +148,8 @@ class MeasurementSet:
             frame=cast(Frame, frame),
             pose_ids=ids,
             warnings=tuple(dict.fromkeys([*warnings, *_seen_warnings(seen, ids, mk)])),
+            orientations=rot,
+            sigma_rotation=sr,
         )
 
     # ------------------------------------------------------------------ properties
@@ -148,6 +178,25 @@ class MeasurementSet:
         """Number of measured points (seen pose × marker pairs)."""
         return int(self.seen.sum())
 
+    @property
+    def oriented(self) -> NDArray[np.bool_]:
+        """(m, k) True where an orientation was measured (all False for a set of points)."""
+        if self.orientations is None:
+            return np.zeros(self.points.shape[:2], dtype=bool)
+        return ~np.isnan(self.orientations[:, :, 0])
+
+    @property
+    def rotations(self) -> NDArray[np.float64] | None:
+        """(m, k, 3, 3) the orientations as rotation matrices (NaN where none), or None."""
+        if self.orientations is None:
+            return None
+        return quaternion_matrix(self.orientations)
+
+    @property
+    def n_orientations(self) -> int:
+        """Number of measured orientations (pose × marker pairs)."""
+        return int(self.oriented.sum())
+
     def __len__(self) -> int:
         return self.n_poses
 
@@ -165,6 +214,8 @@ class MeasurementSet:
             markers=self.markers,
             sigma=None if self.sigma is None else self.sigma[idx],
             pose_ids=[self.pose_ids[int(i)] for i in idx],
+            orientations=None if self.orientations is None else self.orientations[idx],
+            sigma_rotation=None if self.sigma_rotation is None else self.sigma_rotation[idx],
         )
 
     def reorder_joints(self, joint_names: Sequence[str]) -> MeasurementSet:
@@ -187,6 +238,8 @@ class MeasurementSet:
             sigma=self.sigma,
             pose_ids=self.pose_ids,
             warnings=self.warnings,
+            orientations=self.orientations,
+            sigma_rotation=self.sigma_rotation,
         )
 
     # ------------------------------------------------------------------ hashing, dicts
@@ -194,7 +247,8 @@ class MeasurementSet:
         """Content hash (hex) of the SI arrays, the names, the frame and the pose ids.
 
         Independent of how the set was read (CSV units, column order of markers is kept);
-        NaN is hashed canonically. ``warnings`` are not part of the content.
+        NaN is hashed canonically. ``warnings`` are not part of the content. Orientations (and
+        their σ) are hashed only when present, so a set of points keeps its hash.
         """
         h = hashlib.sha256()
         h.update(b"kinecal.MeasurementSet.v1\0")
@@ -208,6 +262,11 @@ class MeasurementSet:
             h.update(b"nosigma")
         else:
             h.update(np.ascontiguousarray(self.sigma, dtype="<f8").tobytes())
+        if self.orientations is not None and self.sigma_rotation is not None:
+            h.update(b"orientations")
+            rot = np.where(np.isnan(self.orientations), np.nan, self.orientations)  # one NaN
+            h.update(np.ascontiguousarray(rot, dtype="<f8").tobytes())
+            h.update(np.ascontiguousarray(self.sigma_rotation, dtype="<f8").tobytes())
         return h.hexdigest()
 
     def to_dict(self) -> dict[str, Any]:
@@ -227,6 +286,21 @@ class MeasurementSet:
             "points": pts,
             "sigma": None if self.sigma is None else self.sigma.tolist(),
             "warnings": list(self.warnings),
+            **self._orientation_dict(),
+        }
+
+    def _orientation_dict(self) -> dict[str, Any]:
+        """``orientations`` as unit quaternions (w, x, y, z), None where not measured, and
+        ``sigma_rotation`` in rad; nothing for a set of points."""
+        if self.orientations is None or self.sigma_rotation is None:
+            return {}
+        quat = self.orientations
+        return {
+            "orientations": [
+                [None if math.isnan(qq[0]) else [float(v) for v in qq] for qq in pose]
+                for pose in quat.tolist()
+            ],
+            "sigma_rotation": self.sigma_rotation.tolist(),
         }
 
     @classmethod
@@ -258,6 +332,8 @@ class MeasurementSet:
             sigma=d.get("sigma"),
             pose_ids=d.get("pose_ids"),
             warnings=d.get("warnings", ()),
+            orientations=_quaternion_lists(d.get("orientations")),
+            sigma_rotation=d.get("sigma_rotation"),
         )
 
     # ------------------------------------------------------------------ CSV
@@ -268,7 +344,9 @@ class MeasurementSet:
         angle_unit: str,
         joint_kinds: Sequence[str] | None = None,
     ) -> str:
-        """Write the CSV format (``pose_id``, joints, points, ``sigma_mm`` if σ is known).
+        """Write the CSV format (``pose_id``, joints, points, ``sigma_mm`` if σ is known; with
+        orientations also the quaternion columns ``qw, qx, qy, qz`` (``<marker>_qw`` ... for
+        several markers) and ``sigma_rot_deg``).
 
         Lost markers are written as empty cells. Values are written with 17 significant digits,
         so ``readers.read_kinecal_csv(to_csv(...))`` reproduces the set to the last bit up to
@@ -288,6 +366,7 @@ class MeasurementSet:
                 header += [f"{mname}_sigma_mm" for mname in self.markers]
             else:
                 header.append("sigma_mm")
+        header += self._orientation_header(single)
         out = io.StringIO()
         w = csv.writer(out, lineterminator="\n")
         w.writerow(header)
@@ -308,8 +387,30 @@ class MeasurementSet:
                     row += [f(s * 1e3) for s in self.sigma[i]]
                 else:
                     row.append(f(self.sigma[i, 0] * 1e3))
+            row += self._orientation_cells(i, f)
             w.writerow(row)
         return out.getvalue()
+
+    def _orientation_header(self, single: bool) -> list[str]:
+        """CSV columns of the orientations: quaternions per marker, then σ in degrees (one
+        column when every marker of a row has the same σ)."""
+        if self.orientations is None or self.sigma_rotation is None:
+            return []
+        cols = [("" if single else f"{mname}_") + f"q{a}" for mname in self.markers for a in "wxyz"]
+        if np.any(self.sigma_rotation != self.sigma_rotation[:, :1]):
+            return cols + [f"{mname}_sigma_rot_deg" for mname in self.markers]
+        return [*cols, "sigma_rot_deg"]
+
+    def _orientation_cells(self, i: int, f: Any) -> list[str]:
+        """The orientation cells of pose ``i`` (empty cells where none was measured)."""
+        if self.orientations is None or self.sigma_rotation is None:
+            return []
+        quat = self.orientations[i]
+        cells = [f(float(v)) for qq in quat for v in qq]
+        sr = np.degrees(self.sigma_rotation[i])
+        if np.any(self.sigma_rotation != self.sigma_rotation[:, :1]):
+            return cells + [f(float(v)) for v in sr]
+        return [*cells, f(float(sr[0]))]
 
 
 def _duplicates(names: Sequence[str]) -> list[str]:
@@ -410,27 +511,30 @@ def _pose_ids(pose_ids: Sequence[str] | None, m: int) -> tuple[str, ...]:
     return ids
 
 
-def _sigma_array(sigma: ArrayLike | float, m: int, mk: tuple[str, ...]) -> NDArray[np.float64]:
-    """σ as a positive, finite (m, k) array (from a scalar, (m,) or (m, k))."""
+def _sigma_array(
+    sigma: ArrayLike | float, m: int, mk: tuple[str, ...], name: str = "sigma"
+) -> NDArray[np.float64]:
+    """σ (field ``name``) as a positive, finite (m, k) array (from a scalar, (m,) or (m, k))."""
     k = len(mk)
     try:
         sa = np.array(sigma, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"sigma is not numeric: {exc}", loc=["sigma"]) from None
+        raise InvalidInput(f"{name} is not numeric: {exc}", loc=[name]) from None
     if sa.ndim == 0:
         sa = np.full((m, k), float(sa))
     elif sa.ndim == 1 and sa.shape[0] == m:
         sa = np.repeat(sa[:, None], k, axis=1)
     if sa.shape != (m, k):
         raise InvalidInput(
-            f"sigma must be a scalar, (m,) or (m, k) = ({m}, {k}), got {sa.shape}", loc=["sigma"]
+            f"{name} must be a scalar, (m,) or (m, k) = ({m}, {k}), got {sa.shape}",
+            loc=[name],
         )
     badm = ~(np.isfinite(sa) & (sa > 0))
     if badm.any():
         i, j = (int(v) for v in np.argwhere(badm)[0])
         raise InvalidInput(
-            f"sigma of pose {i} marker {mk[j]!r} must be positive and finite (got {sa[i, j]})",
-            loc=["sigma", i, mk[j]],
+            f"{name} of pose {i} marker {mk[j]!r} must be positive and finite (got {sa[i, j]})",
+            loc=[name, i, mk[j]],
         )
     return sa
 
@@ -447,3 +551,109 @@ def _seen_warnings(seen: NDArray[np.bool_], ids: tuple[str, ...], mk: tuple[str,
     if never:
         warn.append(f"marker(s) {never} never seen; their offsets cannot be identified")
     return warn
+
+
+def _orientation_arrays(
+    orientations: ArrayLike | None,
+    sigma_rotation: ArrayLike | float | None,
+    seen: NDArray[np.bool_],
+    mk: tuple[str, ...],
+    has_sigma: bool,
+) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+    """Checked, read-only (m, k, 4) unit quaternions (``w >= 0``) and (m, k) σ in rad, or
+    (None, None).
+
+    Quaternions are normalised (norms within the tolerance of :mod:`.orientation`; one within
+    1e-12 of 1 is kept bit for bit, so a written set reads back with the same hash), matrices
+    converted after the rotation check. An orientation
+    needs a seen point at the same pose and marker, ``sigma`` and ``sigma_rotation``."""
+    if orientations is None:
+        if sigma_rotation is not None:
+            raise InvalidInput(
+                "sigma_rotation is given but there are no orientations", loc=["sigma_rotation"]
+            )
+        return None, None
+    m, k = seen.shape
+    oa = _orientation_shape(orientations, m, k)
+
+    def where(idx: tuple[int, ...]) -> list[str | int]:
+        return ["orientations", idx[0], mk[idx[1]]]
+
+    per = tuple(range(2, oa.ndim))
+    nan: NDArray[np.bool_] = np.asarray(np.isnan(oa).all(axis=per), dtype=bool)
+    broken = (np.isnan(oa).any(axis=per) & ~nan) | np.isinf(oa).any(axis=per)
+    if broken.any():
+        i, j = (int(v) for v in np.argwhere(broken)[0])
+        raise InvalidInput(
+            f"orientation of pose {i} marker {mk[j]!r} is partly missing or infinite; a pose "
+            "without orientation leaves every component empty",
+            loc=["orientations", i, mk[j]],
+        )
+    if oa.ndim == 3:
+        rot = np.full((m, k, 4), np.nan)
+        good = np.argwhere(~nan)
+        rot[~nan] = normalised_quaternions(oa[~nan], lambda c: where(tuple(good[c[0]])))
+        rot *= np.where(rot[..., :1] < 0, -1.0, 1.0)
+    else:
+        rot = matrix_quaternion(check_rotations(np.where(nan[..., None, None], np.nan, oa), where))
+    _orientation_needs_point(~nan, seen, mk)
+    missing = [
+        name
+        for name, given in (("sigma", has_sigma), ("sigma_rotation", sigma_rotation is not None))
+        if not given
+    ]
+    if missing:
+        raise InvalidInput(
+            "orientations need both the position σ (sigma, m) and the rotation σ "
+            f"(sigma_rotation, rad) to weigh rotation against position; missing: {missing}",
+            loc=[missing[0]],
+        )
+    assert sigma_rotation is not None
+    sr = _sigma_array(sigma_rotation, m, mk, "sigma_rotation")
+    return _readonly(rot), _readonly(sr)
+
+
+def _orientation_shape(orientations: ArrayLike, m: int, k: int) -> NDArray[np.float64]:
+    """``orientations`` as (m, k, 4) quaternions or (m, k, 3, 3) matrices ((m, 4) and
+    (m, 3, 3) are one marker)."""
+    try:
+        oa = np.array(orientations, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"orientations are not numeric: {exc}", loc=["orientations"]) from None
+    if k == 1 and oa.shape in ((m, 4), (m, 3, 3)):
+        oa = oa[:, None]
+    if oa.shape not in ((m, k, 4), (m, k, 3, 3)):
+        raise InvalidInput(
+            f"orientations must be (m, k, 3, 3) rotations or (m, k, 4) quaternions with "
+            f"(m, k) = ({m}, {k}), got shape {oa.shape}",
+            loc=["orientations"],
+        )
+    return oa
+
+
+def _orientation_needs_point(
+    oriented: NDArray[np.bool_], seen: NDArray[np.bool_], mk: tuple[str, ...]
+) -> None:
+    lone = oriented & ~seen
+    if lone.any():
+        i, j = (int(v) for v in np.argwhere(lone)[0])
+        raise InvalidInput(
+            f"pose {i} marker {mk[j]!r} has an orientation but no point; a 6-DoF reading gives "
+            "both",
+            loc=["orientations", i, mk[j]],
+        )
+
+
+def _quaternion_lists(value: Any) -> NDArray[np.float64] | None:
+    """(m, k, 4) quaternions from :meth:`MeasurementSet.to_dict`'s lists (None → NaN)."""
+    if value is None:
+        return None
+    if not isinstance(value, list):
+        raise InvalidInput("orientations must be a list of poses", loc=["orientations"])
+    try:
+        return np.array(
+            [[[np.nan] * 4 if qq is None else qq for qq in pose] for pose in value],
+            dtype=np.float64,
+        )
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(f"orientations are not numeric: {exc}", loc=["orientations"]) from None
