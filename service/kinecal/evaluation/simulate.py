@@ -9,7 +9,8 @@
 * :func:`simulate` / :func:`simulate_measurements` — noisy marker positions (Gaussian, σ per
   axis) in the base or the tracker frame, several markers, optional outliers (a fraction or
   explicit poses, displaced by ``outlier_size`` in a random direction) and dropped marker
-  readings (beam lost → NaN).
+  readings (beam lost → NaN); with ``orientation_sigma`` also each marker frame's orientation
+  (6-DoF: a tracker probe, a motion-capture body), rotated by Gaussian noise of σ per axis.
 
 Everything is SI (m, rad) and seeded by the ``rng`` the caller passes.
 """
@@ -194,6 +195,8 @@ class Simulation:
         dropped: (m, k) True where a marker reading was dropped.
         T_tracker_base: (4,4) the true registration (identity in the base frame).
         marker_offsets: (k, 3) the true marker offsets in the tool frame, m.
+        marker_rotations: (k, 3, 3) the true rotations of the marker frames in the tool frame
+            (identity unless given; used only for 6-DoF measurements).
     """
 
     measurements: MeasurementSet
@@ -202,6 +205,7 @@ class Simulation:
     dropped: NDArray[np.bool_]
     T_tracker_base: Array
     marker_offsets: Array
+    marker_rotations: Array | None = None
 
 
 def _marker_offsets(
@@ -331,6 +335,8 @@ def simulate(
     attach_sigma: bool = False,
     pose_ids: Sequence[str] | None = None,
     deflection: ArrayLike | None = None,
+    orientation_sigma: float | None = None,
+    marker_rotations: ArrayLike | None = None,
 ) -> Simulation:
     """Simulate tracker measurements of ``true_model`` at configurations q.
 
@@ -354,6 +360,11 @@ def simulate(
         deflection: (m, n) joint deflections (rad / m): the arm stands at ``q + deflection``
             while the measurement set reports the commanded ``q`` (e.g. joint compliance under
             gravity, :func:`kinecal.calib.problem.compliance.deflections`).
+        orientation_sigma: per-axis σ of measured orientations (rad): every marker also
+            reports the orientation of its frame (6-DoF), rotated by ``exp([σ n]×)``, n
+            standard normal; both σ's are stored in the set. None = points only.
+        marker_rotations: (k, 3, 3) rotations of the marker frames in the tool frame, or
+            (k, 3) rotation vectors (rad); default identity.
     """
     Q = np.atleast_2d(np.asarray(q, dtype=float))
     m = Q.shape[0]
@@ -375,19 +386,82 @@ def simulate(
     dropped = _dropped_readings(rng, drop_fraction, drop, m, k)
     noisy[dropped] = np.nan
 
-    kw: dict[str, object] = {"frame": fr, "markers": names, "pose_ids": pose_ids}
-    meas = MeasurementSet.create(
-        true_model.joint_names,
+    meas, truth, R_tm = _sets(
+        true_model,
         Q,
-        noisy,
-        sigma=np.broadcast_to(np.maximum(sig, 1e-12), (m, k)) if attach_sigma else None,
-        **kw,  # type: ignore[arg-type]
+        (noisy, exact, dropped),
+        (fr, names, pose_ids),
+        (sig, attach_sigma),
+        (rng, T[:3, :3] @ T_bt[:, :3, :3], marker_rotations, orientation_sigma),
     )
-    truth = MeasurementSet.create(true_model.joint_names, Q, exact, **kw)  # type: ignore[arg-type]
-    T.flags.writeable = False
-    P.flags.writeable = False
-    dropped.flags.writeable = False
-    return Simulation(meas, truth, tuple(int(i) for i in idx), dropped, T, P)
+    for arr in (T, P, dropped):
+        arr.flags.writeable = False
+    return Simulation(meas, truth, tuple(int(i) for i in idx), dropped, T, P, R_tm)
+
+
+def _sets(
+    true_model: RobotModel,
+    Q: Array,
+    points: tuple[Array, Array, NDArray[np.bool_]],
+    naming: tuple[str, tuple[str, ...], Sequence[str] | None],
+    noise: tuple[Array, bool],
+    orientation: tuple[np.random.Generator, Array, ArrayLike | None, float | None],
+) -> tuple[MeasurementSet, MeasurementSet, Array | None]:
+    """(measured set, exact set, true marker rotations or None) of a simulation: points
+    ``(noisy, exact, dropped)``, ``(frame, markers, pose ids)``, ``(σ (k,), attach σ)`` and
+    ``(rng, R_meas_tool (m, 3, 3), marker rotations, orientation σ)``."""
+    noisy, exact, dropped = points
+    fr, names, pose_ids = naming
+    sig, attach_sigma = noise
+    rng, R_meas_tool, marker_rotations, orientation_sigma = orientation
+    m, k = noisy.shape[:2]
+    kw: dict[str, object] = {"frame": fr, "markers": names, "pose_ids": pose_ids}
+    sig_set = np.broadcast_to(np.maximum(sig, 1e-12), (m, k))
+    R_tm = None
+    if orientation_sigma is not None:
+        R_tm, rot_exact, rot_noisy = _orientations(
+            rng, R_meas_tool, marker_rotations, k, orientation_sigma
+        )
+        rot_noisy[dropped] = np.nan
+        osig = max(float(orientation_sigma), 1e-12)
+        kw_exact = {**kw, "sigma": sig_set, "orientations": rot_exact, "sigma_rotation": osig}
+        kw_noisy = {**kw, "sigma": sig_set, "orientations": rot_noisy, "sigma_rotation": osig}
+    else:
+        kw_exact = kw
+        kw_noisy = {**kw, "sigma": sig_set if attach_sigma else None}
+    meas = MeasurementSet.create(true_model.joint_names, Q, noisy, **kw_noisy)  # type: ignore[arg-type]
+    truth = MeasurementSet.create(true_model.joint_names, Q, exact, **kw_exact)  # type: ignore[arg-type]
+    return meas, truth, R_tm
+
+
+def _orientations(
+    rng: np.random.Generator,
+    R_meas_tool: Array,
+    marker_rotations: ArrayLike | None,
+    k: int,
+    sigma: float,
+) -> tuple[Array, Array, Array]:
+    """(true marker rotations (k, 3, 3), exact orientations (m, k, 3, 3), noisy ones): the
+    marker frames in the measurement frame, noise ``exp([σ n]×)`` applied on the left."""
+    if not (math.isfinite(sigma) and sigma >= 0):
+        raise InvalidInput("orientation_sigma must be >= 0 and finite (rad)", loc=["sigma"])
+    if marker_rotations is None:
+        R_tm = np.tile(np.eye(3), (k, 1, 1))
+    else:
+        R_tm = np.array(marker_rotations, dtype=float)
+        if R_tm.shape == (k, 3):
+            R_tm = np.stack([pin.exp3(r) for r in R_tm])
+        if R_tm.shape != (k, 3, 3) or not np.all(np.isfinite(R_tm)):
+            raise InvalidInput(
+                f"marker_rotations must be (k, 3, 3) rotations or (k, 3) rotation vectors, k = {k}",
+                loc=["marker_rotations"],
+            )
+    exact = np.einsum("mab,kbc->mkac", R_meas_tool, R_tm)
+    m = exact.shape[0]
+    noise = rng.standard_normal((m * k, 3)) * sigma
+    E = np.stack([pin.exp3(v) for v in noise]).reshape(m, k, 3, 3)
+    R_tm.flags.writeable = False
+    return R_tm, exact, E @ exact
 
 
 def _measurements_only(fn: Callable[P, Simulation]) -> Callable[P, MeasurementSet]:

@@ -48,6 +48,8 @@ def _residuals_from_errors(problem: Problem, x: FloatArray, errors: FloatArray) 
         return np.asarray(problem.residuals(x), dtype=float)
     axis = getattr(problem, "row_axis", None)
     ax = np.tile(np.arange(3), pose.size // 3) if axis is None else np.asarray(axis)
+    if ax.size and int(ax.max()) > 2:  # rotation rows of measured orientations
+        return np.asarray(problem.residuals(x), dtype=float)
     return np.asarray(errors, dtype=float)[pose, marker, ax]
 
 
@@ -91,7 +93,10 @@ def covariance(
         # weights are ∝ 1/σ (any normalisation): a weighted residual w·r has the standard
         # deviation σ_ref = w·σ (the same for every row), so cov = σ_ref² (JᵀWJ)⁻¹.
         pose, marker = residual_layout(problem)
-        meas = pose >= 0
+        axis = getattr(problem, "row_axis", None)
+        meas = pose >= 0  # point rows (rotation rows have their own σ, the same w·σ)
+        if axis is not None:
+            meas[: len(axis)] &= np.asarray(axis) < 3
         w0 = np.asarray(problem.weights, dtype=float)[meas]
         sigma_rows = np.asarray(sig, dtype=float)[pose[meas], marker[meas]]
         s_ref = float(np.median(w0 * sigma_rows))

@@ -25,6 +25,7 @@ BOX_HALF_WIDTH: dict[tuple[str, str], float] = {
     ("registration", "m"): 20e-3,
     ("registration", "rad"): math.radians(2.0),
     ("marker", "m"): 5e-3,
+    ("marker", "rad"): math.radians(2.0),  # around the guess from the measured orientations
 }
 
 

@@ -5,10 +5,13 @@ before any solver runs.
 The problem is in *delta* coordinates: ``x`` (P,) are corrections to the nominal geometry, the
 initial registration guess ``T_tracker_base0`` and the initial marker guesses (``x0 = 0``).
 Residuals are ``model − measured`` (m) for every seen (pose, marker, axis), in that order
-(pose-major); with ``selection="all-ridge"`` ridge rows toward x0 follow them.
+(pose-major), then for 6-DoF measurements the rotation errors (rad) of every measured
+orientation (:mod:`.orientation_rows`); with ``selection="all-ridge"`` ridge rows toward x0
+follow them.
 
 Weights: with per-point σ, ``weights`` are ``∝ 1/σ`` normalised to RMS 1 over the measurement
-rows (dimensionless), so the weighted cost stays in m² and equals the unweighted one for equal σ.
+rows (dimensionless), so the weighted cost stays in m² and equals the unweighted one for equal σ;
+rotation rows get ``1/σ_rot`` times the same factor.
 Cost (the paper's eq 9): ``cost(x) = (1/m) Σ_rows (w_r r_r)²`` (m²), i.e. the mean over the m
 poses (those with at least one seen marker) of the squared error norm (summed over the pose's
 markers), ridge rows included.
@@ -28,8 +31,9 @@ from ..robot.model import RobotModel
 from .box import box_half_widths
 from .calibration_problem import CalibrationProblem, conform_measurements, read_only
 from .error_model import ErrorModel, ErrorModelOptions, build_error_model
-from .guess import initial_guesses, marker_array
+from .guess import initial_guesses, marker_array, marker_rotation_guess
 from .identifiability import Identifiability, analyze
+from .orientation_rows import OrientationRows, orientation_rows, rows_jacobian
 from .residuals import ChainEvaluator
 
 Array = NDArray[np.float64]
@@ -68,28 +72,26 @@ def build_problem(
     opts = _error_model_options(error_model)
     ms = conform_measurements(model, measurements, "measurements")
     val = None if validation is None else _validation_set(model, validation, ms)
-    registration = opts.registration if opts.registration is not None else ms.frame == "tracker"
     warnings: list[str] = list(ms.warnings)
-    T0, p0 = _starting_values(
-        model, ms, opts, registration, marker_guess, T_tracker_base_guess, warnings
+    registration, T0, p0 = _starting_values(
+        model, ms, opts, marker_guess, T_tracker_base_guess, warnings
     )
-    em = build_error_model(
-        model, opts, markers=ms.markers, marker_p0=p0, T_tracker_base0=T0, registration=registration
-    )
+    em = _error_model(model, opts, ms, T0, p0, registration)
     warnings += em.warnings
     P = em.n_parameters
     scales = np.array([p.scale for p in em.parameters])
     x0 = np.zeros(P)
     ev = ChainEvaluator.create(em.chain, ms.q, P)
-    rows, meas0, wgrid, wmeas, m_eff = _measurement_rows(ms)
+    rows, meas0, wgrid, wmeas, m_eff, factor = _measurement_rows(ms)
+    orient = orientation_rows(ms, factor)
     info, ident, candidates = _select_parameters(
-        model, ms, opts, em, ev, rows, wmeas, m_eff, warnings
+        model, ms, opts, em, ev, (rows, wmeas, orient), m_eff, warnings
     )
     free, ridge_idx, ridge_w = _free_parameters(opts, ident, candidates, scales)
-    weights = np.concatenate([wmeas, np.ones(ridge_idx.size)])
+    weights = np.concatenate([wmeas, orient.weights if orient else [], np.ones(ridge_idx.size)])
     half = box_half_widths(em.parameters, info, held=candidates & ~free)
     lower, upper = x0 - half, x0 + half
-    ev_val = ChainEvaluator.create(em.chain, val.q, P) if val is not None else None
+    ev_val, orient_val = _validation_rows(em, val, orient)
     return CalibrationProblem(
         model=model,
         measurements=ms,
@@ -117,6 +119,8 @@ def build_problem(
         _ridge_idx=read_only(ridge_idx),
         _ridge_w=read_only(ridge_w),
         _m_eff=m_eff,
+        _orient=orient,
+        _orient_val=orient_val,
     )
 
 
@@ -124,13 +128,15 @@ def _starting_values(
     model: RobotModel,
     ms: MeasurementSet,
     opts: ErrorModelOptions,
-    registration: bool,
     marker_guess: ArrayLike | Mapping[str, Sequence[float]] | None,
     T_tracker_base_guess: ArrayLike | None,
     warnings: list[str],
-) -> tuple[Array, Array]:
-    """The checked guesses, then the starting registration (4,4) and marker offsets (k, 3) m
-    (:func:`~.guess.initial_guesses`); appends to ``warnings`` how they were obtained."""
+) -> tuple[bool, Array, Array]:
+    """Whether the registration is identified (default: iff the points are in the tracker
+    frame), then from the checked guesses the starting registration (4,4) and marker offsets
+    (k, 3) m (:func:`~.guess.initial_guesses`); appends to ``warnings`` how they were
+    obtained."""
+    registration = opts.registration if opts.registration is not None else ms.frame == "tracker"
     mguess = None if marker_guess is None else marker_array(marker_guess, ms.markers)
     Tguess = _registration_guess(T_tracker_base_guess)
     T0, p0, notes = initial_guesses(
@@ -144,7 +150,40 @@ def _starting_values(
     warnings += notes
     if mguess is None and not opts.markers:
         warnings.append("marker offsets held at the tool frame origin (no marker_guess given)")
-    return T0, p0
+    return registration, T0, p0
+
+
+def _validation_rows(
+    em: ErrorModel, val: MeasurementSet | None, orient: OrientationRows | None
+) -> tuple[ChainEvaluator | None, OrientationRows | None]:
+    """The evaluator at the validation poses and the validation set's orientation rows."""
+    if val is None:
+        return None, None
+    ev_val = ChainEvaluator.create(em.chain, val.q, em.n_parameters)
+    return ev_val, None if orient is None else orient.at(val)
+
+
+def _error_model(
+    model: RobotModel,
+    opts: ErrorModelOptions,
+    ms: MeasurementSet,
+    T0: Array,
+    p0: Array,
+    registration: bool,
+) -> ErrorModel:
+    """The error model at the starting values; markers with measured orientations get their
+    rotation parameters, started at the closed-form guess."""
+    oriented = tuple(int(j) for j in np.flatnonzero(ms.oriented.any(axis=0)))
+    return build_error_model(
+        model,
+        opts,
+        markers=ms.markers,
+        marker_p0=p0,
+        T_tracker_base0=T0,
+        registration=registration,
+        oriented=oriented,
+        marker_R0=marker_rotation_guess(model, ms, T0, oriented) if oriented else None,
+    )
 
 
 def _validation_set(
@@ -199,28 +238,30 @@ def _registration_guess(T_tracker_base_guess: ArrayLike | None) -> Array | None:
 
 def _measurement_rows(
     ms: MeasurementSet,
-) -> tuple[NDArray[np.int64], Array, Array, Array, int]:
+) -> tuple[NDArray[np.int64], Array, Array, Array, int, float]:
     """The residual layout and weights of the measured points.
 
     Returns ``(rows (R_meas,) flat index into (m*k*3), measured (m, k, 3) m with 0 where
     unseen, weight per coordinate (m, k, 3) with 0 where unseen, weights of the rows (R_meas,),
-    number of poses with at least one seen marker)``; weights ∝ 1/σ with RMS 1 (module
-    docstring), ones without σ.
+    number of poses with at least one seen marker, the factor f of the weights f/σ)``; weights
+    ∝ 1/σ with RMS 1 (module docstring), ones without σ (f = 1).
     """
     seen = ms.seen
     m, k = seen.shape
     rows = np.flatnonzero(np.repeat(seen[:, :, None], 3, axis=2).reshape(-1))
     meas0 = np.where(seen[..., None], ms.points, 0.0)
+    factor = 1.0
     if ms.sigma is not None:
         wpt = 1.0 / ms.sigma  # (m, k)
         norm = math.sqrt(float(np.mean(wpt[seen] ** 2)))
         wpt = wpt / norm
+        factor = 1.0 / norm
     else:
         wpt = np.ones((m, k))
     wgrid = np.where(seen[..., None], wpt[..., None], 0.0) * np.ones((1, 1, 3))
     wmeas = wgrid.reshape(-1)[rows]
     m_eff = int(seen.any(axis=1).sum())
-    return rows, meas0, wgrid, wmeas, m_eff
+    return rows, meas0, wgrid, wmeas, m_eff, factor
 
 
 def _select_parameters(
@@ -229,19 +270,23 @@ def _select_parameters(
     opts: ErrorModelOptions,
     em: ErrorModel,
     ev: ChainEvaluator,
-    rows: NDArray[np.int64],
-    wmeas: Array,
+    layout: tuple[NDArray[np.int64], Array, OrientationRows | None],
     m_eff: int,
     warnings: list[str],
 ) -> tuple[Identifiability, NDArray[np.bool_], NDArray[np.bool_]]:
-    """Identifiability on the real poses and markers at x0: ``(info, identifiable (P,),
-    candidates (P,))``; raises :class:`NotIdentifiable` when the poses give too few equations
-    for what well-spread poses identify, and appends to ``warnings`` what they cannot tell."""
+    """Identifiability on the real poses and markers (and measured orientations) at x0:
+    ``(info, identifiable (P,), candidates (P,))``; raises :class:`NotIdentifiable` when the
+    poses give too few equations for what well-spread poses identify, and appends to
+    ``warnings`` what they cannot tell."""
+    rows, wmeas, orient = layout
     P = em.n_parameters
     scales = np.array([p.scale for p in em.parameters])
     x0 = np.zeros(P)
-    Jp, _ = ev.jacobian(x0)
+    Jp, _, _, axes = ev.jacobian_axes(x0, ())
     J0 = Jp.reshape(-1, P)[rows] * wmeas[:, None]
+    if orient is not None and axes is not None:
+        J0 = np.vstack([J0, orient.jacobian(axes[1]) * orient.weights[:, None]])
+    n_rows = J0.shape[0]
     candidates = ~em.fixed
     # exact ties go to the registration, then the markers, then the geometry (which then keeps
     # its nominal values: the registration is kept out of the robot geometry)
@@ -254,13 +299,14 @@ def _select_parameters(
     L = info_gen.rank
     seen = ms.seen
     m = seen.shape[0]
-    rows_per_pose = 3.0 * max(float(seen.sum()) / m, 1e-12)
-    if rows.size <= L:
+    rows_per_pose = max(float(n_rows) / m, 1e-12)
+    each = f"{float(seen.sum()) / m:g} marker(s)" + (" and orientations" if orient else "")
+    if n_rows <= L:
         needed = math.floor(L / rows_per_pose) + 1
         raise NotIdentifiable(
-            f"{m} pose(s) with {seen.sum()} measured point(s) give {rows.size} equations, too few "
+            f"{m} pose(s) with {seen.sum()} measured point(s) give {n_rows} equations, too few "
             f"for the {L} identifiable parameters of this error model: at least {needed} poses "
-            f"(with {rows_per_pose / 3:g} marker(s) each) are needed, more (e.g. "
+            f"(with {each} each) are needed, more (e.g. "
             f"{max(2 * needed, needed + 10)}) for a useful calibration",
             loc=["measurements"],
         )
@@ -287,9 +333,12 @@ def _generic_identifiability(
     n_gen = max(math.ceil(candidates.sum() / 3.0) + 10, 20)
     q_gen = model.random_configurations(n_gen, np.random.default_rng(0))
     ev_gen = ChainEvaluator.create(em.chain, q_gen, P)
-    Jg, _ = ev_gen.jacobian(np.zeros(P))
+    Jg, _, _, axes = ev_gen.jacobian_axes(np.zeros(P), ())
+    J = Jg.reshape(-1, P)
+    if axes is not None:  # every oriented marker's orientation measured too
+        J = np.vstack([J, rows_jacobian(axes[1], axes[0])])
     info_gen, _ = analyze(
-        Jg.reshape(-1, P),
+        J,
         scales,
         em.names,
         candidates,

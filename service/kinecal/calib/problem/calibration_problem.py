@@ -18,6 +18,7 @@ from ..errors import InvalidInput
 from ..robot.model import RobotModel
 from .error_model import ErrorModel, ErrorModelOptions, ParameterSpec
 from .identifiability import Identifiability
+from .orientation_rows import OrientationRows
 from .residuals import ChainEvaluator
 from .views import CachedJacobian, Parametrised
 
@@ -85,6 +86,9 @@ class CalibrationProblem(Parametrised, CachedJacobian):
     _ridge_idx: NDArray[np.int64] = field(repr=False)
     _ridge_w: Array = field(repr=False)
     _m_eff: int = field(repr=False, default=1)  # poses with at least one seen marker
+    #: rotation rows of measured orientations (6-DoF), after the point rows; None without
+    _orient: OrientationRows | None = field(repr=False, default=None)
+    _orient_val: OrientationRows | None = field(repr=False, default=None)
     #: the last unweighted Jacobian, keyed by x (LM, the robust fit's scores and the
     #: covariance often ask for the same x one after the other)
     _jcache: dict[bytes, Array] = field(repr=False, default_factory=dict)
@@ -95,31 +99,45 @@ class CalibrationProblem(Parametrised, CachedJacobian):
         return self.measurements.n_poses
 
     @property
-    def n_measurement_residuals(self) -> int:
-        """Rows from measurements (3 per seen point); ridge rows follow them."""
+    def n_point_residuals(self) -> int:
+        """Rows from measured points (3 per seen point), m; the first measurement rows."""
         return int(self._rows.size)
+
+    @property
+    def n_measurement_residuals(self) -> int:
+        """Rows from measurements: 3 per seen point, then 3 per measured orientation (6-DoF);
+        ridge rows follow them."""
+        return int(self._rows.size + self._n_orient)
 
     @property
     def n_residuals(self) -> int:
         """R = measurement rows + ridge rows."""
-        return int(self._rows.size + self._ridge_idx.size)
+        return int(self.n_measurement_residuals + self._ridge_idx.size)
+
+    @property
+    def _n_orient(self) -> int:
+        return 0 if self._orient is None else self._orient.n_rows
 
     @property
     def row_pose(self) -> NDArray[np.int64]:
         """(R_meas,) pose index of each measurement row."""
         k = self.measurements.n_markers
-        return self._rows // (3 * k)
+        pts = self._rows // (3 * k)
+        return pts if self._orient is None else np.concatenate([pts, self._orient.row_pose()])
 
     @property
     def row_marker(self) -> NDArray[np.int64]:
         """(R_meas,) marker index of each measurement row."""
         k = self.measurements.n_markers
-        return (self._rows // 3) % k
+        pts = (self._rows // 3) % k
+        return pts if self._orient is None else np.concatenate([pts, self._orient.row_marker()])
 
     @property
     def row_axis(self) -> NDArray[np.int64]:
-        """(R_meas,) axis (0 x, 1 y, 2 z) of each measurement row."""
-        return self._rows % 3
+        """(R_meas,) axis of each measurement row: 0 x, 1 y, 2 z (points, m), 3, 4, 5 the
+        rotation about x, y, z (orientations, rad)."""
+        pts = self._rows % 3
+        return pts if self._orient is None else np.concatenate([pts, self._orient.row_axis()])
 
     def expand(self, x_free: ArrayLike, base: ArrayLike | None = None) -> Array:
         """Full x (P,) from values of the free parameters (others from ``base``, default x0)."""
@@ -154,10 +172,36 @@ class CalibrationProblem(Parametrised, CachedJacobian):
             )
         return pred - ms.points
 
-    def residuals(self, x: ArrayLike, *, weighted: bool = False) -> Array:
-        """(R,) residuals model − measured (m) for seen (pose, marker, axis), then ridge rows.
-        ``weighted=True`` multiplies by :attr:`weights`."""
+    def rotation_errors(
+        self, x: ArrayLike, measurements: MeasurementSet | None = None, q: ArrayLike | None = None
+    ) -> Array:
+        """(m, k, 3) rotation error vectors (rad) of the model against the measured
+        orientations, NaN where none was measured (every marker of a set of points)
+        (default: the training set; pass ``problem.validation`` for the held-out set).
+        ``q`` (m, n): evaluate at these joint values instead of the set's (a deflection)."""
         xa = self._check_x(x)
+        ms = self.measurements if measurements is None else self._conform(measurements, "m")
+        out = np.full((ms.n_poses, ms.n_markers, 3), np.nan)
+        if self._orient is None:
+            return out
+        rows = self._orient if ms is self.measurements else self._orient.at(ms)
+        if rows is None:
+            return out
+        if q is not None:
+            ev = self._ev.at(np.asarray(q, dtype=float))
+        else:
+            ev = self._ev if ms is self.measurements else self._ev.at(ms.q)
+        _, D = ev.split(ev.predict_h(xa[None]))
+        out[:, list(rows.markers)] = rows.errors(D[0])
+        return out
+
+    def residuals(self, x: ArrayLike, *, weighted: bool = False) -> Array:
+        """(R,) residuals model − measured (m) for seen (pose, marker, axis), then the
+        rotation errors of measured orientations (rad), then ridge rows. ``weighted=True``
+        multiplies by :attr:`weights`."""
+        xa = self._check_x(x)
+        if self._orient is not None:
+            return self._batch_rows(self._ev.predict_h(xa[None]), xa[None], weighted)[0]
         r = (self._ev.predict(xa) - self._meas0).reshape(-1)
         if self._rows.size != r.size:
             r = r[self._rows]
@@ -174,6 +218,8 @@ class CalibrationProblem(Parametrised, CachedJacobian):
         return self._cached_jacobian(self._check_x(x), self._jacobian, weighted)
 
     def _jacobian(self, xa: Array) -> Array:
+        if self._orient is not None:
+            return self.jacobian_joints(xa, ())[0]
         Jp, _ = self._ev.jacobian(xa)
         J = Jp.reshape(-1, self.n_parameters)
         if self._rows.size != J.shape[0]:
@@ -197,8 +243,15 @@ class CalibrationProblem(Parametrised, CachedJacobian):
         """(S,) :meth:`cost` for a swarm X (S, P)."""
         Xa = self._check_X(X)
         S = Xa.shape[0]
-        d = ((self._ev.predict_h(Xa)[..., :3] - self._measM) * self._wM).reshape(S, -1)
-        c = np.einsum("si,si->s", d, d)
+        h = self._ev.predict_h(Xa)
+        if self._orient is not None:
+            pts, D = self._ev.split(h)
+            d = ((pts.reshape(S, -1, 3) - self._measM) * self._wM).reshape(S, -1)
+            ro = self._orient.residuals(D) * self._orient.weights
+            c = np.einsum("si,si->s", d, d) + np.einsum("si,si->s", ro, ro)
+        else:
+            d = ((h[..., :3] - self._measM) * self._wM).reshape(S, -1)
+            c = np.einsum("si,si->s", d, d)
         if self._ridge_idx.size:
             rr = self._ridge_w * (Xa[:, self._ridge_idx] - self.x0[self._ridge_idx])
             c = c + np.einsum("si,si->s", rr, rr)
@@ -235,11 +288,14 @@ class CalibrationProblem(Parametrised, CachedJacobian):
         """:meth:`jacobian` (R, P) and the derivatives of the residuals w.r.t. the training
         joint values ``joints`` (R, c) (zero on ridge rows), from one forward pass."""
         xa = self._check_x(x)
-        Jp, _, Jq = self._ev.jacobian_joints(xa, tuple(joints))
+        Jp, _, Jq, axes = self._ev.jacobian_axes(xa, tuple(joints), axes=self._orient is not None)
         J = Jp.reshape(-1, self.n_parameters)
-        Q = Jq.reshape(-1, len(joints))
+        Q = Jq.reshape(J.shape[0], len(joints))
         if self._rows.size != J.shape[0]:
             J, Q = J[self._rows], Q[self._rows]
+        if self._orient is not None and axes is not None:
+            J = np.vstack([J, self._orient.jacobian(axes[1])])
+            Q = np.vstack([Q, self._orient.jacobian(axes[2])])
         if self._ridge_idx.size:
             Jr = np.zeros((self._ridge_idx.size, self.n_parameters))
             Jr[np.arange(self._ridge_idx.size), self._ridge_idx] = self._ridge_w
@@ -257,12 +313,18 @@ class CalibrationProblem(Parametrised, CachedJacobian):
         return self._batch_rows(h, Xa, weighted)
 
     def _batch_rows(self, h: Array, Xa: Array, weighted: bool) -> Array:
-        """(S, R) residual rows of a swarm from its predicted points ``h`` (S, m·k, ≥3) m:
-        model − measured on the seen coordinates (times the weights), then the ridge rows."""
+        """(S, R) residual rows of a swarm from its predicted points ``h`` (S, m·K, ≥3) m:
+        model − measured on the seen coordinates, then the rotation errors of the measured
+        orientations (times the weights), then the ridge rows."""
         S = Xa.shape[0]
-        r = (h[..., :3] - self._measM).reshape(S, -1)
-        if self._rows.size != r.shape[1]:
-            r = r[:, self._rows]
+        if self._orient is not None:
+            pts, D = self._ev.split(h)
+            r = (pts.reshape(S, -1, 3) - self._measM).reshape(S, -1)
+            r = np.concatenate([r[:, self._rows], self._orient.residuals(D)], axis=1)
+        else:
+            r = (h[..., :3] - self._measM).reshape(S, -1)
+            if self._rows.size != r.shape[1]:
+                r = r[:, self._rows]
         if weighted:
             r = r * self.weights[None, : r.shape[1]]
         if self._ridge_idx.size:

@@ -6,7 +6,7 @@ SI (m, rad).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -45,12 +45,21 @@ class Chain:
         joint_kinds: n, ``"revolute"`` (rotation about local z) or ``"prismatic"`` (along z).
         marker_p0: (k, 3) marker guesses in the tool frame, m.
         marker_index: (k, 3) parameter index of each marker coordinate, -1 when held fixed.
+        oriented: markers whose frame orientation is measured (6-DoF), in marker order.
+        marker_R0: (len(oriented), 3, 3) guesses of their rotations in the tool frame.
+        marker_rot_index: (len(oriented), 3) parameter indices of the rotation vectors r
+            (rad, tool frame): ``R_tool_marker = exp([r]×) · R0``; -1 when held at R0.
     """
 
     slots: tuple[tuple[Block, ...], ...]
     joint_kinds: tuple[str, ...]
     marker_p0: Array
     marker_index: NDArray[np.int64]
+    oriented: tuple[int, ...] = ()
+    marker_R0: Array = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    marker_rot_index: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros((0, 3), dtype=np.int64)
+    )
 
 
 def axis_alignment(axis: Array) -> Array:

@@ -15,6 +15,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..data.measurements import MeasurementSet
 from ..errors import InvalidInput, NotIdentifiable
 from ..robot.model import RobotModel
 from .calibration_problem import CalibrationProblem
@@ -135,6 +136,14 @@ class CompliantProblem(ProblemView, CachedJacobian):
             raise InvalidInput(f"q must have {self.model.n_dof} columns", loc=["q"])
         torques = self.torques if q is None else None
         return self.base.predict(xb, self.effective_q(x, Q, torques))
+
+    def rotation_errors(self, x: ArrayLike, measurements: MeasurementSet | None = None) -> Array:
+        """(m, k, 3) rotation errors (rad) of measured orientations at the deflected joints
+        (:meth:`CalibrationProblem.rotation_errors`)."""
+        xb, _ = self.split(x)
+        ms = self.base.measurements if measurements is None else measurements
+        torques = self.torques if ms is self.base.measurements else None
+        return self.base.rotation_errors(xb, measurements, q=self.effective_q(x, ms.q, torques))
 
     def residuals(self, x: ArrayLike, *, weighted: bool = False) -> Array:
         """(R,) model − measured (m), the base problem's rows (ridge rows last)."""

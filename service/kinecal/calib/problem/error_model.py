@@ -22,6 +22,9 @@ come in four groups (in this order in ``x``: geometry, registration, markers):
     ``T_tracker_base.tx .. .rz``: ``T_tracker_base = T0 · exp6(δ)``, T0 the closed-form guess.
 ``marker`` (offsets of each marker in the tool frame)
     ``<marker>.x, .y, .z``: ``p_tool_marker = p0 + δ``, p0 the given or estimated guess.
+    A marker whose orientation is measured (6-DoF) adds ``<marker>.rx, .ry, .rz``, a rotation
+    vector r in the tool frame: ``R_tool_marker = exp([r]×) · R0``, R0 the estimated guess.
+    ``markers=False`` holds the offsets only; the rotations are identified unless fixed.
 
 Internally the model is a *chain* of ``n + 1`` slots with the joint motions between them::
 
@@ -37,9 +40,9 @@ from __future__ import annotations
 
 import fnmatch
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin
@@ -49,117 +52,19 @@ from ..errors import InvalidInput
 from ..robot.dh import DHJoint, DHTable
 from ..robot.model import RobotModel
 from .chain import Block, Chain, axis_alignment, merge_consts
+from .error_model_options import ErrorKind as ErrorKind  # re-exported: the options' home moved
+from .error_model_options import ErrorModelOptions as ErrorModelOptions
+from .error_model_options import default_kind as default_kind
 from .views import Parametrised
 
 Array = NDArray[np.float64]
 Group = Literal["dh", "joint", "registration", "marker"]
 GROUPS: tuple[str, ...] = ("dh", "joint", "registration", "marker")
-ErrorKind = Literal["dh", "joint-placement"]
 
 #: Column scales (typical size of a parameter): 1 mm for lengths, 1 mrad for angles. A 1 mrad
 #: rotation moves a point 1 m away by 1 mm, so at arm size the scaled columns are comparable.
 LENGTH_SCALE_M = 1e-3
 ANGLE_SCALE_RAD = 1e-3
-
-
-def default_kind(model: RobotModel) -> ErrorKind:
-    """The error model of ``model`` when none is asked for: ``"dh"`` for a robot with a DH table,
-    ``"joint-placement"`` for any other (URDF) robot. The one place of this rule (REST jobs, the
-    CLI, plans, simulation and selection call it)."""
-    return "dh" if getattr(model, "dh", None) is not None else "joint-placement"
-
-
-@dataclass(frozen=True)
-class ErrorModelOptions:
-    """Which geometric parameters to identify.
-
-    Attributes:
-        kind: ``"dh"`` (DH robots only) or ``"joint-placement"`` (any robot).
-        registration: identify ``T_tracker_base`` (6 params); None = iff the measurements are in
-            the tracker frame.
-        markers: identify the marker offsets (3 per marker); False = hold them at the guess.
-        fixed: parameter names, group names (``dh``, ``joint``, ``registration``, ``marker``) or
-            glob patterns (``"theta*"``, ``"joint_1.*"``) held at nominal.
-        selection: ``"identifiable"`` (free = the subset chosen by QR with column pivoting) or
-            ``"all-ridge"`` (all non-fixed parameters free, with ridge rows toward x0).
-        ridge: weight of the ridge rows (dimensionless): a deviation of one column scale
-            (1 mm / 1 mrad) costs like a residual of ``sqrt(ridge)`` mm.
-        hayati: use Hayati's beta instead of d on (nearly) parallel-axis DH rows.
-        parallel_tolerance: angle (rad) under which two consecutive axes count as parallel.
-        rank_rtol: singular values below ``rank_rtol · σ_max`` of the scaled Jacobian are zero.
-            The default 1e-3 keeps the condition number of the identified subset under 1000 in
-            1 mm / 1 mrad units: a direction 1000× weaker than the strongest would be fitted to
-            noise (e.g. d5 and α6 of a marker a millimetre off the last axis, σ ≈ 100 mm),
-            and is held at nominal and reported instead.
-    """
-
-    kind: ErrorKind = "dh"
-    registration: bool | None = None
-    markers: bool = True
-    fixed: tuple[str, ...] = ()
-    selection: Literal["identifiable", "all-ridge"] = "identifiable"
-    ridge: float = 1e-6
-    hayati: bool = True
-    parallel_tolerance: float = math.radians(5.0)
-    rank_rtol: float = 1e-3
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("dh", "joint-placement"):
-            raise InvalidInput(
-                f"error model kind must be 'dh' or 'joint-placement', got {self.kind!r}",
-                loc=["error_model", "kind"],
-            )
-        if self.selection not in ("identifiable", "all-ridge"):
-            raise InvalidInput(
-                f"selection must be 'identifiable' or 'all-ridge', got {self.selection!r}",
-                loc=["error_model", "selection"],
-            )
-        if not (math.isfinite(self.ridge) and self.ridge > 0):
-            raise InvalidInput("ridge must be positive", loc=["error_model", "ridge"])
-        if not (0 < self.parallel_tolerance < math.pi / 2):
-            raise InvalidInput(
-                "parallel_tolerance must be in (0, π/2) rad",
-                loc=["error_model", "parallel_tolerance"],
-            )
-        if not (0 < self.rank_rtol < 1):
-            raise InvalidInput("rank_rtol must be in (0, 1)", loc=["error_model", "rank_rtol"])
-        object.__setattr__(self, "fixed", tuple(str(f) for f in self.fixed))
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-safe (``parallel_tolerance`` in degrees: ``parallel_tolerance_deg``)."""
-        return {
-            "kind": self.kind,
-            "registration": self.registration,
-            "markers": self.markers,
-            "fixed": list(self.fixed),
-            "selection": self.selection,
-            "ridge": self.ridge,
-            "hayati": self.hayati,
-            "parallel_tolerance_deg": math.degrees(self.parallel_tolerance),
-            "rank_rtol": self.rank_rtol,
-        }
-
-    @classmethod
-    def from_json(
-        cls, d: Mapping[str, Any] | None, *, kind: str | None = None
-    ) -> ErrorModelOptions:
-        """Inverse of :meth:`to_json`; missing keys take the defaults, ``kind`` (when given)
-        overrides, unknown keys raise :class:`InvalidInput` naming the key."""
-        data = dict(d or {})
-        known = set(cls().to_json())
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise InvalidInput(
-                f"unknown error model option {unknown[0]!r}; expected one of {sorted(known)}",
-                loc=["error_model_options", unknown[0]],
-            )
-        if "parallel_tolerance_deg" in data:
-            data["parallel_tolerance"] = math.radians(float(data.pop("parallel_tolerance_deg")))
-        if "fixed" in data:
-            data["fixed"] = tuple(data["fixed"] or ())
-        if kind is not None:
-            data["kind"] = kind
-        return cls(**data)
 
 
 @dataclass(frozen=True)
@@ -228,6 +133,17 @@ class ErrorModel(Parametrised):
         p[sel] += xa[mi[sel]]
         return p
 
+    def marker_rotations(self, x: Array) -> Array:
+        """(o, 3, 3) rotations ``R_tool_marker`` of the oriented markers
+        (:attr:`Chain.oriented`) for parameters x."""
+        xa = np.asarray(x, dtype=float)
+        ri = self.chain.marker_rot_index
+        out = np.array(self.chain.marker_R0, dtype=float)
+        for jo in range(ri.shape[0]):
+            r = np.array([xa[i] if i >= 0 else 0.0 for i in ri[jo]])
+            out[jo] = pin.exp3(r) @ out[jo]
+        return out
+
     def dh_table(self, x: Array) -> DHTable | None:
         """The corrected DH table (``dh`` error model only)."""
         table = self.model.dh
@@ -286,6 +202,8 @@ def build_error_model(
     marker_p0: Array,
     T_tracker_base0: Array | None,
     registration: bool,
+    oriented: Sequence[int] = (),
+    marker_R0: Array | None = None,
 ) -> ErrorModel:
     """Parameters and chain of ``options`` for ``model``.
 
@@ -293,6 +211,9 @@ def build_error_model(
         markers: k marker names. marker_p0: (k, 3) guesses in the tool frame, m.
         T_tracker_base0: (4,4) initial registration (None = identity).
         registration: whether the 6 registration parameters exist (free or fixed by name).
+        oriented: indices of the markers whose orientation is measured; marker_R0:
+            (len(oriented), 3, 3) guesses of their rotations in the tool frame (None =
+            identity).
     """
     params = _ParameterList()
     warnings: list[str] = []
@@ -314,13 +235,9 @@ def build_error_model(
         front.append(Block("exp6", index=idx))
     slots[0] = front + slots[0]
 
-    k = len(markers)
-    p0 = np.array(marker_p0, dtype=float).reshape(k, 3)
-    mindex = np.full((k, 3), -1, dtype=np.int64)
-    if options.markers:
-        for jm, name in enumerate(markers):
-            for a in range(3):
-                mindex[jm, a] = params.new(f"{name}.{'xyz'[a]}", "marker", "m", p0[jm, a])
+    p0, mindex, R0, rindex = _marker_parameters(
+        params, options, markers, marker_p0, oriented, marker_R0
+    )
 
     fixed = _fixed_mask(params.specs, options)
     chain = Chain(
@@ -328,7 +245,12 @@ def build_error_model(
         joint_kinds=tuple(model.kinds),
         marker_p0=p0,
         marker_index=mindex,
+        oriented=tuple(int(j) for j in oriented),
+        marker_R0=R0,
+        marker_rot_index=rindex,
     )
+    for arr in (R0, rindex):
+        arr.flags.writeable = False
     p0.flags.writeable = False
     mindex.flags.writeable = False
     T0.flags.writeable = False
@@ -481,3 +403,34 @@ def _check_dh_matches(model: RobotModel, table: DHTable) -> None:
             "use the 'joint-placement' error model",
             loc=["error_model", "kind"],
         )
+
+
+def _marker_parameters(
+    params: _ParameterList,
+    options: ErrorModelOptions,
+    markers: Sequence[str],
+    marker_p0: Array,
+    oriented: Sequence[int],
+    marker_R0: Array | None,
+) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64]]:
+    """Declare the marker parameters: ``(p0 (k, 3), offset indices (k, 3), R0 (o, 3, 3),
+    rotation indices (o, 3))``; offsets only with ``options.markers``, rotations for every
+    oriented marker (-1: held)."""
+    k = len(markers)
+    p0 = np.array(marker_p0, dtype=float).reshape(k, 3)
+    mindex = np.full((k, 3), -1, dtype=np.int64)
+    if options.markers:
+        for jm, name in enumerate(markers):
+            for a in range(3):
+                mindex[jm, a] = params.new(f"{name}.{'xyz'[a]}", "marker", "m", p0[jm, a])
+    o = len(oriented)
+    R0 = np.tile(np.eye(3), (o, 1, 1)) if marker_R0 is None else np.array(marker_R0, float)
+    rindex = np.array(
+        [
+            [params.new(f"{markers[jm]}.r{c}", "marker", "rad", 0.0) for c in "xyz"]
+            for jm in oriented
+        ],
+        dtype=np.int64,
+    ).reshape(o, 3)
+
+    return p0, mindex, R0, rindex

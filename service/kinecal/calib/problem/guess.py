@@ -126,3 +126,26 @@ def marker_array(guess: Any, markers: Sequence[str]) -> Array:
             loc=["marker_guess"],
         )
     return arr
+
+
+def marker_rotation_guess(
+    model: RobotModel, ms: MeasurementSet, T_tracker_base0: Array, oriented: Sequence[int]
+) -> Array:
+    """(o, 3, 3) starting rotations ``R_tool_marker`` of the oriented markers: the rotation
+    nearest (chordal mean, SVD) to ``(R_meas_tool(q))ᵀ · R_measured`` over the poses with an
+    orientation, on the nominal model and the starting registration."""
+    rot = ms.rotations
+    out = np.tile(np.eye(3), (len(oriented), 1, 1))
+    if rot is None:
+        return out
+    R_mt = T_tracker_base0[:3, :3] @ model.fk(ms.q)[:, :3, :3]  # (m, 3, 3)
+    have = ms.oriented
+    for jo, jm in enumerate(oriented):
+        s = have[:, jm]
+        if not s.any():
+            continue
+        M = np.einsum("mba,mbc->ac", R_mt[s], rot[s, jm])
+        U, _, Vt = np.linalg.svd(M)
+        D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt))) or 1.0])
+        out[jo] = U @ D @ Vt
+    return out

@@ -17,6 +17,11 @@ the slot entry frame by the adjoint of the partial slot product; DH rows that op
 need no adjoint). With the slot entry frames ``A_i`` of every pose (one forward pass), the world
 twist is ``(v_w, ω_w) = Ad(A_i) ξ`` and the point velocity in the measurement frame is
 ``v_w + ω_w × p``; marker offsets contribute ``R_tool``.
+
+6-DoF markers (``chain.oriented``) add, per pose, the three axes of their frame as directions
+(homogeneous w = 0) propagated with the points: rotated by every slot and joint, never shifted.
+An axis ``d`` moves by ``ω_w × d``; the marker's own rotation vector r contributes
+``ω_w = R_tool · J_l(r)`` (left Jacobian of SO(3)).
 """
 
 from __future__ import annotations
@@ -62,13 +67,16 @@ class ChainEvaluator:
     _dynamic: tuple[tuple[int, int, tuple[int, ...]], ...]  # other parametrised blocks
     _want: dict[tuple[int, int], tuple[int, ...]]  # (slot, position) -> param positions
     _marker_cols: tuple[tuple[int, int, int], ...]  # (marker, axis, parameter index)
+    _n_entries: int = 0  # K: k points then 3 axes per oriented marker, per pose
+    _wk: Array | None = None  # (m·K,) 1 on points, 0 on axes (None without axes)
 
     @classmethod
     def create(cls, chain: Chain, q: Array, n_parameters: int) -> ChainEvaluator:
         qa = np.ascontiguousarray(q, dtype=float)
         k = chain.marker_p0.shape[0]
+        K = k + 3 * len(chain.oriented)
         comp = compile_chain(chain, n_parameters)
-        qk = np.repeat(qa.T, k, axis=1)
+        qk = np.repeat(qa.T, K, axis=1)
         ek = np.exp(1j * qk)
         emq = np.exp(-1j * qa.T)[:, :, None]  # (n, m, 1)
         # Jacobian columns: first the DH rows that open their slot (their twists are already in
@@ -127,6 +135,8 @@ class ChainEvaluator:
                 for a in range(3)
                 if chain.marker_index[jm, a] >= 0
             ),
+            K,
+            _point_mask(qa.shape[0], k, K),
         )
 
     def at(self, q: Array) -> ChainEvaluator:
@@ -135,13 +145,15 @@ class ChainEvaluator:
         from dataclasses import replace
 
         qa = np.ascontiguousarray(q, dtype=float)
-        k = self.chain.marker_p0.shape[0]
-        qk = np.repeat(qa.T, k, axis=1)
+        K = self._n_entries
+        qk = np.repeat(qa.T, K, axis=1)
         ek = np.exp(1j * qk)
         emq = np.exp(-1j * qa.T)[:, :, None]
         for arr in (qa, qk, ek, emq):
             arr.flags.writeable = False
-        return replace(self, q=qa, _qk=qk, _ek=ek, _emq=emq)
+        k = self.chain.marker_p0.shape[0]
+        wk = _point_mask(qa.shape[0], k, K)
+        return replace(self, q=qa, _qk=qk, _ek=ek, _emq=emq, _wk=wk)
 
     @property
     def n_poses(self) -> int:
@@ -202,6 +214,19 @@ class ChainEvaluator:
             p[:, sel] += X[:, mi[sel]]
         return p
 
+    def marker_rotations(self, X: Array) -> Array:
+        """(S, o, 3, 3) rotations ``R_tool_marker = exp([r]×) · R0`` of the oriented markers."""
+        S = X.shape[0]
+        ri = self.chain.marker_rot_index
+        r = np.zeros((S, *ri.shape))
+        sel = ri >= 0
+        if sel.any():
+            r[:, sel] = X[:, ri[sel]]
+        o = ri.shape[0]
+        E = exp6_batch(np.concatenate([np.zeros((S * o, 3)), r.reshape(S * o, 3)], axis=1))
+        out: Array = E.reshape(S, o, 4, 4)[:, :, :3, :3] @ self.chain.marker_R0[None]
+        return out
+
     # ------------------------------------------------------------------ swarm evaluation
     def predict_h(
         self,
@@ -223,36 +248,48 @@ class ChainEvaluator:
         k = p.shape[1]
         n = len(Ps) - 1
         Pn = Ps[n]
-        h4 = np.empty((S, m, k, 4))
-        h4[..., :3] = (p @ Pn[:, :3, :3].transpose(0, 2, 1) + Pn[:, None, :3, 3])[:, None]
-        h4[..., 3] = 1.0
-        h: Array = h4.reshape(S, m * k, 4)
+        K = self._n_entries
+        h4 = np.empty((S, m, K, 4))
+        h4[:, :, :k, :3] = (p @ Pn[:, :3, :3].transpose(0, 2, 1) + Pn[:, None, :3, 3])[:, None]
+        h4[:, :, :k, 3] = 1.0
+        if k < K:  # the axes of the oriented markers, directions (w = 0)
+            ax = Pn[:, None, :3, :3] @ self.marker_rotations(Xa)  # (S, o, 3 vec, 3 axis)
+            h4[:, :, k:, :3] = ax.transpose(0, 1, 3, 2).reshape(S, 1, K - k, 3)
+            h4[:, :, k:, 3] = 0.0
+        h: Array = h4.reshape(S, m * K, 4)
         kinds = self.chain.joint_kinds
+        wk = 1.0 if self._wk is None else self._wk  # prismatic joints shift points only
         col = {j: c for c, j in enumerate(joints)} if shift is not None else {}
         for i in range(n - 1, -1, -1):
             c = col.get(i)
             if c is None:
                 if kinds[i] == "prismatic":
-                    h[:, :, 2] += self._qk[i]
+                    h[:, :, 2] += self._qk[i] * wk
                 else:
                     h.view(np.complex128)[:, :, 0] *= self._ek[i]
             else:
                 assert shift is not None
-                dq = np.repeat(shift[:, c], k, axis=1)  # (S, m·k)
+                dq = np.repeat(shift[:, c], K, axis=1)  # (S, m·K)
                 if kinds[i] == "prismatic":
-                    h[:, :, 2] += self._qk[i] + dq
+                    h[:, :, 2] += (self._qk[i] + dq) * wk
                 else:
                     h.view(np.complex128)[:, :, 0] *= self._ek[i] * np.exp(1j * dq)
             h = h @ Ps[i].transpose(0, 2, 1)
         return h
 
+    def split(self, h: Array) -> tuple[Array, Array]:
+        """:meth:`predict_h`'s rows as points (S, m, k, 3), m, and the rotations of the
+        oriented markers (S, m, o, 3, 3) in the measurement frame (columns: the marker axes)."""
+        S = h.shape[0]
+        k = self.chain.marker_p0.shape[0]
+        E = h[..., :3].reshape(S, self.n_poses, self._n_entries, 3)
+        o = len(self.chain.oriented)
+        return E[:, :, :k], E[:, :, k:].reshape(S, self.n_poses, o, 3, 3).swapaxes(3, 4)
+
     def predict_batch(self, X: Array) -> Array:
         """Marker positions for a swarm: X (S, P) → (S, m, k, 3), measurement frame, m."""
         Xa = np.atleast_2d(np.asarray(X, dtype=float))
-        S = Xa.shape[0]
-        k = self.chain.marker_p0.shape[0]
-        h = self.predict_h(Xa)
-        return h[..., :3].reshape(S, self.n_poses, k, 3)
+        return self.split(self.predict_h(Xa))[0]
 
     def predict(self, x: Array) -> Array:
         """(m, k, 3) marker positions in the measurement frame for one x (P,), m."""
@@ -313,34 +350,27 @@ class ChainEvaluator:
         turns about (slides along) the z axis of its slot's exit frame, so
         ``∂p/∂q_i = z_i × (p − o_i)`` (revolute) or ``z_i`` (prismatic), from the same
         forward pass."""
+        J, p, Jq, _ = self.jacobian_axes(x, joints, axes=False)
+        return J, p, Jq
+
+    def jacobian_axes(
+        self, x: Array, joints: tuple[int, ...], *, axes: bool = True
+    ) -> tuple[Array, Array, Array, tuple[Array, Array, Array] | None]:
+        """:meth:`jacobian_joints` plus, for the oriented markers (``axes``), their rotations
+        ``D (m, o, 3, 3)`` (columns: the marker axes in the measurement frame), the derivatives
+        of the axes ``JD (m, o, 3, 3, P)`` (vector, axis, parameter) and w.r.t. the joints
+        ``JDq (m, o, 3, 3, c)``: an axis d moves by ``ω × d`` (revolute joint: ``z_i × d``)."""
         xa = np.asarray(x, dtype=float)
         slots, tw = self._slot_twists(xa)
-        n = len(slots) - 1
-        m = self.n_poses
-        P = self.n_parameters
+        A, A2, T_tool = self._entry_frames(slots)
+        n, m, P = len(slots) - 1, self.n_poses, self.n_parameters
         k = self.chain.marker_p0.shape[0]
-        # forward: entry frame A_i of every slot, every pose: A_{i+1} = A_i · P_i · J_i(q_i).
-        # A · Rz(q) mixes columns 0 and 1: (col0 + i col1) · exp(-iq), one complex product on
-        # the row-major (…, 4, 2) complex view; the slot product is one GEMM on stacked rows.
-        A = np.empty((n + 1, m, 3, 4))  # rows 0..2 of the homogeneous entry frames
-        A[0] = _EYE4[:3]
-        A[1] = slots[0][:3]
-        A2 = A.reshape(n + 1, 3 * m, 4)
-        Ac = A.view(np.complex128)[..., 0]  # (n+1, m, 3): col0 + i col1
-        kinds = self.chain.joint_kinds
-        for i in range(n):
-            if i:
-                np.matmul(A2[i], slots[i], out=A2[i + 1])
-            if kinds[i] == "prismatic":
-                A[i + 1, :, :, 3] += self.q[:, i, None] * A[i + 1, :, :, 2]
-            else:
-                Ac[i + 1] *= self._emq[i]
-        T_tool = (A2[n] @ slots[n]).reshape(m, 3, 4)
         ph = np.ones((4, k))
         ph[:3] = self.marker_points(xa[None])[0].T
         p = (T_tool.reshape(3 * m, 4) @ ph).reshape(m, 3, k).transpose(0, 2, 1)  # (m, k, 3)
         R_tool = T_tool[:, :, :3]
         J = np.zeros((m, k, 3, P))
+        W = None
         if tw.shape[0]:
             # world twist of every column: ω_w = R ω, v_w = R v; the point moves by
             # R v + ω_w × (p - t) (t: slot entry origin). One batched GEMM per slot for R·[ω v].
@@ -363,10 +393,82 @@ class ChainEvaluator:
         for jm, a, col in self._marker_cols:
             J[:, jm, :, col] = R_tool[:, :, a]
         Jq = np.empty((m, k, 3, len(joints)))
+        kinds = self.chain.joint_kinds
         for c, i in enumerate(joints):
             z = A[i + 1, :, :, 2]  # (m, 3) joint axis in the measurement frame
             if kinds[i] == "prismatic":
                 Jq[..., c] = z[:, None, :]
             else:
                 Jq[..., c] = cross3(z[:, None, :], p - A[i + 1, :, None, :, 3])
-        return J, p, Jq
+        if not axes or not self.chain.oriented:
+            return J, p, Jq, None
+        return J, p, Jq, self._axis_jacobian(xa, joints, A, R_tool, W)
+
+    def _entry_frames(self, slots: list[Array]) -> tuple[Array, Array, Array]:
+        """Entry frame ``A_i`` (rows 0..2) of every slot and pose, its (n+1, 3m, 4) view, and
+        the tool frames (m, 3, 4): ``A_{i+1} = A_i · P_i · J_i(q_i)``. ``A · Rz(q)`` mixes
+        columns 0 and 1: (col0 + i col1) · exp(-iq), one complex product on the row-major
+        (…, 4, 2) complex view; the slot product is one GEMM on stacked rows."""
+        n, m = len(slots) - 1, self.n_poses
+        A = np.empty((n + 1, m, 3, 4))
+        A[0] = _EYE4[:3]
+        A[1] = slots[0][:3]
+        A2 = A.reshape(n + 1, 3 * m, 4)
+        Ac = A.view(np.complex128)[..., 0]  # (n+1, m, 3): col0 + i col1
+        kinds = self.chain.joint_kinds
+        for i in range(n):
+            if i:
+                np.matmul(A2[i], slots[i], out=A2[i + 1])
+            if kinds[i] == "prismatic":
+                A[i + 1, :, :, 3] += self.q[:, i, None] * A[i + 1, :, :, 2]
+            else:
+                Ac[i + 1] *= self._emq[i]
+        return A, A2, (A2[n] @ slots[n]).reshape(m, 3, 4)
+
+    def _axis_jacobian(
+        self, xa: Array, joints: tuple[int, ...], A: Array, R_tool: Array, W: Array | None
+    ) -> tuple[Array, Array, Array]:
+        """Rotations, axis derivatives and joint derivatives of the oriented markers (see
+        :meth:`jacobian_axes`)."""
+        m, P = self.n_poses, self.n_parameters
+        ri = self.chain.marker_rot_index
+        D = R_tool[:, None] @ self.marker_rotations(xa[None])[0][None]  # (m, o, 3, 3)
+        o = D.shape[1]
+        JD = np.zeros((m, o, 3, 3, P))
+        if W is not None:
+            JD[..., self._col_param] = _cross_axes(W, D)
+        for jo in range(o):
+            Jl = pin.Jexp3(_rot_vector(xa, ri[jo])).T  # left Jacobian J_l(r) = J_r(r)ᵀ
+            Wr = R_tool @ Jl  # (m, 3, 3): world ω of each rotation parameter
+            cols = [a for a in range(3) if ri[jo, a] >= 0]
+            if cols:
+                JD[:, jo][..., ri[jo, cols]] = _cross_axes(Wr[:, :, cols], D[:, jo : jo + 1])[:, 0]
+        JDq = np.zeros((m, o, 3, 3, len(joints)))
+        for c, i in enumerate(joints):
+            if self.chain.joint_kinds[i] != "prismatic":
+                JDq[..., c : c + 1] = _cross_axes(A[i + 1, :, :, 2:3], D)
+        return D, JD, JDq
+
+
+def _rot_vector(xa: Array, index: NDArray[np.int64]) -> Array:
+    """A marker's rotation vector (3,) from x (0 where held)."""
+    return np.array([xa[i] if i >= 0 else 0.0 for i in index])
+
+
+def _cross_axes(w: Array, D: Array) -> Array:
+    """``ω_c × d`` for every column ω_c of ``w`` (m, 3, C) and every axis d of the rotations
+    ``D`` (m, o, 3, 3) → (m, o, 3 vector, 3 axis, C)."""
+    w0, w1, w2 = (w[:, None, i, None, :] for i in range(3))  # (m, 1, 1, C)
+    d0, d1, d2 = (D[:, :, i, :, None] for i in range(3))  # (m, o, 3 axis, 1)
+    return np.stack([w1 * d2 - w2 * d1, w2 * d0 - w0 * d2, w0 * d1 - w1 * d0], axis=2)
+
+
+def _point_mask(m: int, k: int, K: int) -> Array | None:
+    """(m·K,) 1 on the point entries, 0 on the axis entries; None when all are points."""
+    if k == K:
+        return None
+    w = np.zeros((m, K))
+    w[:, :k] = 1.0
+    out = w.reshape(-1)
+    out.flags.writeable = False
+    return out
