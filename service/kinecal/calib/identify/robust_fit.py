@@ -9,7 +9,9 @@ No hand-made exclusion list is needed. :func:`robust_fit` runs:
    mean diagonal of the hat matrix over its three rows): ``û = u / √(1 − h)`` for a point in the
    fit, ``û = u / √(1 + h)`` for an excluded one (a prediction). The robust scale is
    ``s = median(û of the points in the fit) / 1.5382`` (1.5382 = median of χ₃, so ``s`` estimates
-   the per-axis σ the way 1.4826·MAD does for one axis) and the threshold is ``τ = k · s``
+   the per-axis σ the way 1.4826·MAD does for one axis; a 6-DoF point, whose norm also holds
+   its three rotation rows, is divided by the median of χ₆ instead) and the threshold is
+   ``τ = k · s``
    (``threshold_k`` = 5 by default: a Gaussian point exceeds it with probability 1.5e-5) unless
    an absolute ``threshold`` is given. Points with ``û > τ`` are flagged; a pose is an outlier
    *pose* when more than ``pose_fraction`` (½) of its seen markers are flagged (a bad joint
@@ -112,7 +114,7 @@ def point_errors(problem: Problem, x: FloatArray) -> FloatArray:
     m, k = np.asarray(ms.points).shape[:2]
     pose, marker = residual_layout(problem)
     r = np.asarray(problem.residuals(x), dtype=float)
-    measured = pose >= 0
+    measured = _point_rows(problem, pose)
     pid = (pose * k + marker)[measured]
     e2 = np.bincount(pid, weights=r[measured] ** 2, minlength=m * k)
     cnt = np.bincount(pid, minlength=m * k)
@@ -146,7 +148,8 @@ def point_scores(
     n = m * k
     wr, rm = (w * r)[measured], r[measured]
     u2 = np.bincount(pid, weights=wr**2, minlength=n)
-    e2 = np.bincount(pid, weights=rm**2, minlength=n)
+    metres = _point_rows(problem, pose)[measured]  # the rows of e (rotation rows are rad)
+    e2 = np.bincount(pid[metres], weights=rm[metres] ** 2, minlength=n)
     cnt = np.bincount(pid, minlength=n)
     h = np.bincount(pid, weights=hdiag, minlength=n) / np.maximum(cnt, 1)
     seen = cnt > 0
@@ -154,8 +157,29 @@ def point_scores(
     factor = np.where(inside, np.sqrt(np.clip(1.0 - h, 1e-6, None)), np.sqrt(1.0 + h))
     u = np.where(seen, np.sqrt(u2), np.nan)
     uh = np.where(seen, np.sqrt(u2) / factor, np.nan)
+    if np.any(cnt[seen] != 3):  # 6-DoF points: to the scale of a point's three rows
+        uh = np.where(cnt == 3, uh, uh * CHI3_MEDIAN / _chi_median(cnt))
     e = np.where(seen, np.sqrt(e2), np.nan)
     return u.reshape(m, k), uh.reshape(m, k), e.reshape(m, k)
+
+
+def _chi_median(dof: NDArray[np.int64]) -> FloatArray:
+    """Median of the χ distribution with ``dof`` degrees of freedom (1 where dof is 0)."""
+    from scipy.stats import chi2
+
+    out: FloatArray = np.sqrt(chi2.ppf(0.5, np.maximum(dof, 1)))
+    return out
+
+
+def _point_rows(problem: Problem, pose: NDArray[np.intp]) -> BoolArray:
+    """(R,) True on the rows of measured points (m): not the ridge rows (pose -1), not the
+    rotation rows of measured orientations (``row_axis`` 3..5, rad)."""
+    rows = pose >= 0
+    axis = getattr(problem, "row_axis", None)
+    if axis is not None:
+        ax = np.asarray(axis)
+        rows[: ax.size] &= ax < 3
+    return rows
 
 
 def _solver_options(opts: RobustOptions, robust: bool) -> Any:
