@@ -4246,7 +4246,8 @@ components:
           - type: number
           - type: 'null'
           title: Cost
-          description: Objective (eq 9; m² unweighted).
+          description: 'Objective: the mean over the training poses of the squared point error (m²; points
+            weighted by 1/sigma_mm where the data give it).'
       type: object
       required:
       - phase
@@ -4650,7 +4651,7 @@ components:
           maximum: 50.0
           minimum: 1.0
           title: Layers
-          description: Radial layers m (eq 17).
+          description: Radial layers, equally spaced from r_max in to r_min.
           default: 4
         r_min:
           anyOf:
@@ -4671,7 +4672,7 @@ components:
           exclusiveMaximum: 1.0
           exclusiveMinimum: 0.0
           title: Attenuation
-          description: α of eq 18.
+          description: Each layer gets α times the points of the next outer one.
           default: 0.7
         rounding:
           type: string
@@ -6479,7 +6480,8 @@ components:
       type: object
     LMOptions:
       additionalProperties: false
-      description: Levenberg–Marquardt with the paper's μ schedule (eq 13).
+      description: 'Levenberg–Marquardt with the paper''s damping schedule: μ halved after a step that     lowers
+        the cost, doubled after one that does not.'
       properties:
         loss:
           default: linear
@@ -6702,7 +6704,7 @@ components:
       type: object
     PSOLMOptions:
       additionalProperties: false
-      description: 'The paper''s hybrid PSO-LM (Algorithm 1): a PSO part and an LM part.'
+      description: 'The paper''s hybrid PSO-LM: a PSO part and an LM part.'
       properties:
         pso:
           $ref: '#/components/schemas/PSOOptions'

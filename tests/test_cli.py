@@ -18,6 +18,10 @@ from kinecal.cli import COMMANDS, _build_parser, main
 
 COMMANDS_DIR = Path(kinecal.__file__).parent / "commands"
 RST = re.compile(r"``|:(class|func|meth|mod|attr|data|exc):|::\s*$|`[^`]+`_", re.M)
+#: Paper jargon and internal references: equation, section and algorithm numbers, issue numbers.
+JARGON = re.compile(
+    r"\beqs?\.? ?\(?\d|\bsection \d|\bAlgorithm \d|#\d|§|\bissue\b|\bscenario\b", re.I
+)
 UNIT_SUFFIX = re.compile(r"-(mm|m|deg|rad)$")
 
 
@@ -50,6 +54,7 @@ def test_one_module_per_command_named_after_it():
 def test_help_is_plain_text(prog):
     text = PARSERS[prog].format_help()
     assert not RST.search(text), f"rST markup in `{prog} --help`: {RST.search(text)}"
+    assert not JARGON.search(text), f"jargon in `{prog} --help`: {JARGON.search(text)}"
 
 
 def test_one_flag_vocabulary():

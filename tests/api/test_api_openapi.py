@@ -71,10 +71,13 @@ def test_errors_are_documented_as_problem_json() -> None:
 
 
 def test_descriptions_are_user_facing_text() -> None:
-    """No internal issue numbers, scenario names or reStructuredText/Sphinx markup."""
+    """No internal issue numbers, scenario names, paper equation/section/algorithm numbers or
+    reStructuredText/Sphinx markup."""
     import re
 
     text = yaml.dump(openapi_document(), sort_keys=False, width=10_000)
-    for pattern in (r"\bissue\b", r"\bscenario\b", r"``", r":(class|func|meth|mod|attr):"):
+    patterns = (r"\bissue\b", r"\bscenario\b", r"``", r":(class|func|meth|mod|attr):")
+    jargon = (r"\beqs?\.? ?\(?\d", r"\bsection \d", r"\bAlgorithm \d", r"#\d", "§")
+    for pattern in patterns + jargon:
         found = re.findall(rf".{{0,40}}{pattern}.{{0,40}}", text, flags=re.I)
         assert not found, (pattern, found[:3])

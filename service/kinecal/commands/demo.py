@@ -37,7 +37,7 @@ Defaults are the paper's study: space-manipulator (Table 1 nominal), Table 3 tru
 Fibonacci plan (45 points, 4 layers, attenuation 0.7), 10 random validation poses, noise 0.01 mm
 per axis, the point at the flange origin measured in the base frame; methods ls, lm, pso,
 pso-lm and the MLP compensation baseline. Every option can be overridden; lengths and angles in
---length-unit / --angle-unit. Prints the comparison, the before/after statistics (section 6)
+--length-unit / --angle-unit. Prints the comparison, the before/after statistics
 next to the paper's, and an explanation of the differences; writes the figures, study.json and
 report.html into --out.
 """
@@ -95,7 +95,10 @@ def _add_plan_flags(p: argparse.ArgumentParser, d: StudyOptions) -> None:
     g.add_argument("--points", type=int, default=d.points, help="training poses (%(default)s)")
     g.add_argument("--layers", type=int, default=d.layers)
     g.add_argument(
-        "--attenuation", type=float, default=d.attenuation, help="layer attenuation α (eq 18)"
+        "--attenuation",
+        type=float,
+        default=d.attenuation,
+        help="layer attenuation α: each layer gets α times the points of the next outer one",
     )
     g.add_argument("--r-min", type=float, default=None, help="inner radius (plan default)")
     g.add_argument("--r-max", type=float, default=None, help="outer radius (plan default)")

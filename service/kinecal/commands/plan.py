@@ -64,7 +64,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         length_help="unit of radii, centre, markers and positions",
         angle_help="unit of the joint values written",
     )
-    p.add_argument("--attenuation", type=float, default=0.7, help="α of eq 18 (default 0.7)")
+    p.add_argument(
+        "--attenuation",
+        type=float,
+        default=0.7,
+        help="layer attenuation α: each layer gets α times the points of the next outer one (default 0.7)",
+    )
     p.add_argument("--rounding", choices=ROUNDINGS, default="paper")
     p.add_argument("--validation", type=int, default=10, help="validation poses (default 10)")
     p.add_argument(

@@ -213,7 +213,10 @@ class JobCreate(StrictModel):
 class JobProgress(BaseModel):
     phase: str | None
     iteration: int | None
-    cost: float | None = Field(description="Objective (eq 9; m² unweighted).")
+    cost: float | None = Field(
+        description="Objective: the mean over the training poses of the squared point error (m²;"
+        " points weighted by 1/sigma_mm where the data give it)."
+    )
 
 
 class JobLinks(BaseModel):

@@ -28,14 +28,21 @@ class PlanCreate(StrictModel):
     angle_unit: AngleUnit
     strategy: Literal["fibonacci", "random", "optimal"] = "fibonacci"
     points: int = Field(default=45, ge=1, le=5000, description="Training poses N.")
-    layers: int = Field(default=4, ge=1, le=50, description="Radial layers m (eq 17).")
+    layers: int = Field(
+        default=4, ge=1, le=50, description="Radial layers, equally spaced from r_max in to r_min."
+    )
     r_min: PositiveFinite | None = Field(
         default=None, description="Inner radius (length_unit); default 270 mm."
     )
     r_max: PositiveFinite | None = Field(
         default=None, description="Outer radius (length_unit); default 850 mm."
     )
-    attenuation: float = Field(default=0.7, gt=0, lt=1, description="α of eq 18.")
+    attenuation: float = Field(
+        default=0.7,
+        gt=0,
+        lt=1,
+        description="Each layer gets α times the points of the next outer one.",
+    )
     rounding: Literal["paper", "ceil", "largest-remainder"] = "paper"
     validation: int = Field(
         default=10,

@@ -133,7 +133,8 @@ class LSOptions:
 
 @dataclass(frozen=True)
 class LMOptions(RobustMixin):
-    """Levenberg–Marquardt with the paper's μ schedule (eq 13).
+    """Levenberg–Marquardt with the paper's damping schedule: μ halved after a step that
+    lowers the cost, doubled after one that does not.
 
     Step ``Δx = −(JᵀJ + μ I)⁻¹ Jᵀ e`` on column-scaled normal equations: ``scaling`` =
     ``"parameter"`` (default: parameters in their typical size, 1 mm / 1 mrad, residuals in mm,
@@ -234,7 +235,7 @@ def _aliases() -> dict[str, tuple[str, ...]]:
 
 @dataclass(frozen=True)
 class PSOLMOptions:
-    """The paper's hybrid PSO-LM (Algorithm 1): a PSO part and an LM part.
+    """The paper's hybrid PSO-LM: a PSO part and an LM part.
 
     A cycle: the PSO phase (``pso``: W = 60 particles, K_PSO = 40 iterations, ``w_start`` 0.9
     → ``w_end`` 0.4, ``c1`` 1.8, ``c2`` 1.6, ``velocity_clamp``, ``box``) until K_PSO or RMS
