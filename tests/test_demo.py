@@ -70,6 +70,9 @@ def test_demo_default_study_prints_the_comparison_and_the_paper(demo_run):
         "fig-convergence", "fig-residual-structure",
     ]  # fmt: skip
     assert "<table id='comparison-table'>" in page and "nn-mlp" in page
+    # user-facing text: no section or equation numbers of the paper
+    for shown in (text, page):
+        assert not re.search(r"§|\beqs?\.? ?\(?\d|\bsection \d", shown)
 
 
 def test_demo_lm_and_pso_lm_reach_the_noise_floor(demo_run):

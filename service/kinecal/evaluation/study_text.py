@@ -143,7 +143,7 @@ def _add_before_after(study: StudyResult, add: Callable[[str], None]) -> None:
     if main is not None:
         st = study.results[main].statistics
         add("")
-        add(f"Before / after calibration (§6), method {main}, mm: mean ± std (max)")
+        add(f"Before / after calibration, method {main}, mm: mean ± std (max)")
         add(f"{'':<20} {'this run':<34} {'paper':<28}")
         for label, ours, paper in (
             ("train before", st.train_before, PAPER["before"]["train"]),
@@ -227,7 +227,7 @@ def _noise_paragraph(study: StudyResult, good: list[MethodRow]) -> list[str]:
             f"Noise and stop threshold: the simulated tracker has σ = {o.sigma * 1e3:g} mm per "
             f"axis, a mean noise norm of {fmt_mm(noise)} mm. Here {best}: the identification "
             "converges to the noise. The paper's 0.41–0.47 mm after calibration is about "
-            f"{0.41 / max(noise * 1e3, 1e-9):.0f}× that noise. Its §6 numbers come from a real "
+            f"{0.41 / max(noise * 1e3, 1e-9):.0f}× that noise. Its numbers come from a real "
             "arm and a real tracker, where noise, joint compliance, gear backlash and thermal "
             "drift leave errors no geometric model absorbs; and its PSO-LM stops as soon as the "
             f"error is below δ = {PAPER['delta_mm']} mm, while kinecal's default δ = 0 "
