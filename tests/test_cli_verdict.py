@@ -109,6 +109,18 @@ def test_mix_ups_exit_3_and_write_no_model(files, capsys, units, train, val, cod
     assert main([*argv, "--accept-suspect"]) == 0 and urdf.exists()
 
 
+def test_impossible_joint_values_are_an_error_naming_the_pose(files, capsys):
+    lines = files["paths"]["train"].read_text().splitlines()
+    header, row = lines[0].split(","), lines[3].split(",")
+    row[header.index("joint_2")] = "2745"  # deg, 15x outside the limits
+    bad = files["tmp"] / "impossible.csv"
+    bad.write_text("\n".join([*lines[:3], ",".join(row), *lines[4:]]) + "\n")
+    files["paths"]["impossible"] = bad
+    assert calibrate(files, train="impossible", val=None) == 2
+    err = capsys.readouterr().err
+    assert "joint joint_2" in err and f"pose {row[0]!r}" in err and "2745°" in err
+
+
 def test_accept_suspect_writes_a_rejected_model(files, capsys):
     tmp = files["tmp"]
     urdf = tmp / "forced.urdf"

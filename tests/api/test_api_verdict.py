@@ -220,6 +220,18 @@ def test_upload_with_impossible_joint_values_is_refused(client, campaign):
     )
     assert r.status_code == 422, r.text
     assert r.json()["errors"][0]["loc"] == ["body", "pose", ms.pose_ids[2], "joint_2"]
+    # declared deg, 15x outside the limits: not "degrees declared as rad", refused
+    q[2, 1] = math.radians(2745.0)
+    bad = MeasurementSet.create(ms.joint_names, q, ms.points, frame="base", pose_ids=ms.pose_ids)
+    r = client.post(
+        f"/v1/robots/{ROBOT}/measurements",
+        params={"angle_unit": "deg", "length_unit": "mm", "frame": "base"},
+        content=bad.to_csv(length_unit="mm", angle_unit="deg"),
+        headers={"Content-Type": "text/csv"},
+    )
+    assert r.status_code == 422, r.text
+    assert r.json()["errors"][0]["loc"] == ["body", "pose", ms.pose_ids[2], "joint_2"]
+    assert "2745°" in r.text and "angle_unit=deg" not in r.text
     # missing units: all named at once
     r = client.post(
         f"/v1/robots/{ROBOT}/measurements",

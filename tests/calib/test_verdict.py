@@ -101,6 +101,29 @@ def test_impossible_joint_values(setup):
     assert "joint_2" in r.message
 
 
+def test_declared_degrees_are_never_degrees_declared_as_rad(setup):
+    nominal, _, _, train, _ = setup
+    q = np.array(train.q)
+    q[4, 1] = math.radians(2745.0)  # a degree column's value 15x outside the limits
+    bad = with_q(train, q)
+    # the declared unit unknown (a job): read as rad, it looks like degrees
+    assert "angles-look-like-degrees" in [r.code for r in check_measurements(nominal, bad)]
+    reasons = check_measurements(nominal, bad, angle_unit="deg")
+    assert [r.code for r in reasons] == ["joint-values-impossible", "joints-outside-limits"]
+    r = reasons[0]
+    assert r.severity == "rejected" and r.details["pose_index"] == 4
+    assert "2745°" in r.message and "joint_2" in r.message and "angle_unit" not in r.message
+    # a few degrees outside: suspect only, in either declaration
+    q[4, 1] = math.radians(200.0)
+    for unit in (None, "deg"):
+        reasons = check_measurements(nominal, with_q(train, q), angle_unit=unit)
+        assert [r.code for r in reasons] == ["joints-outside-limits"], unit
+        assert reasons[0].message.startswith("joint values of the measurements lie outside")
+    # radian numbers declared as degrees are still seen
+    reasons = check_measurements(nominal, with_q(train, np.radians(train.q)), angle_unit="deg")
+    assert [r.code for r in reasons] == ["angles-look-like-radians"]
+
+
 def test_joints_outside_limits_is_suspect(setup):
     nominal, _, _, train, _ = setup
     q = np.array(train.q)

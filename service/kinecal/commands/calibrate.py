@@ -21,7 +21,7 @@ from ..calib.data.readers import read_kinecal_csv
 from ..calib.errors import InvalidInput
 from ..calib.identify import DEFAULT_METHOD, method_names, solve
 from ..calib.identify.residual_model import ResidualModelOptions
-from ..calib.identify.verdict import VerdictOptions
+from ..calib.identify.verdict import VerdictOptions, check_measurements
 from ..calib.problem.build import build_problem
 from ..calib.problem.compliance import ComplianceOptions, default_compliance
 from ..calib.problem.compliant import compliance_document, with_compliance
@@ -197,8 +197,10 @@ def _calibrate_compliance(
 def load_measurements(
     path: Path, model: RobotModel, *, angle_unit: str, length_unit: str, frame: str
 ) -> MeasurementSet:
-    """Read a measurement CSV for ``model`` (units given)."""
-    return read_kinecal_csv(
+    """Read a measurement CSV for ``model`` (units given); joint values outside the limits in
+    every reading of the angle unit are an error naming the pose and the joint (as an upload's
+    422)."""
+    ms = read_kinecal_csv(
         flags.read_text(path, "measurements"),
         joint_names=model.joint_names,
         angle_unit=angle_unit,
@@ -206,6 +208,17 @@ def load_measurements(
         frame=frame,
         joint_kinds=[j.kind for j in model.joints],
     )
+    ordered = ms.reorder_joints(model.joint_names)
+    for r in check_measurements(
+        model, ordered, role=f"measurements {path.name}", angle_unit=angle_unit
+    ):
+        if r.code == "joint-values-impossible":
+            pose = ordered.pose_ids[int(r.details["pose_index"])]
+            raise InvalidInput(
+                r.message.replace(f"pose {int(r.details['pose_index']) + 1}", f"pose {pose!r}"),
+                loc=[str(path), "pose", pose, str(r.details["joints"][0])],
+            )
+    return ms
 
 
 def _solve(args: argparse.Namespace, problem: Any) -> tuple[Any, dict[str, Any] | None, str, Any]:

@@ -133,9 +133,7 @@ def measurements_from_import(model: RobotModel, fields: dict[str, Any]) -> Measu
         with located("body"):
             options.update(options_from_json(raw_options, reserved=RESERVED_OPTIONS))
     for key in ("angle_unit", "length_unit", "frame"):
-        value = fields.get(key)
-        if isinstance(value, bytes):
-            value = value.decode("utf-8", "replace")
+        value = _form_text(fields.get(key))
         if value:
             options[key] = value
     joint_log = fields.get("joint_log")
@@ -149,17 +147,25 @@ def measurements_from_import(model: RobotModel, fields: dict[str, Any]) -> Measu
         )
 
 
-def plausibility_warnings(model: RobotModel, ms: MeasurementSet) -> list[str]:
-    """The verdict's data gates on an upload (joint limits, angle and length units): their
-    messages become the upload's warnings; joint values outside the limits in every reading
-    of the angle unit are a 422 naming the pose and the joint."""
+def _form_text(value: Any) -> Any:
+    """A form field as text (a file part's bytes decoded)."""
+    return value.decode("utf-8", "replace") if isinstance(value, bytes) else value
+
+
+def plausibility_warnings(
+    model: RobotModel, ms: MeasurementSet, angle_unit: str | None = None
+) -> list[str]:
+    """The verdict's data gates on an upload (joint limits, angle and length units; the joint
+    values declared in ``angle_unit``): their messages become the upload's warnings; joint
+    values outside the limits in every reading of the angle unit are a 422 naming the pose and
+    the joint."""
     from ...calib.identify.verdict import check_measurements
 
     try:
         ordered = ms.reorder_joints(model.joint_names)
     except CalibError:
         return []
-    reasons = check_measurements(model, ordered, role="upload")
+    reasons = check_measurements(model, ordered, role="upload", angle_unit=angle_unit)
     for r in reasons:
         if r.code == "joint-values-impossible":
             pose = ordered.pose_ids[int(r.details["pose_index"])]
@@ -230,6 +236,7 @@ def _create(
         except ValidationError as exc:
             raise RequestValidationError(body_errors(exc)) from None
         ms = measurements_from_json(model, body)
+        angle_unit = body.angle_unit
     elif content_type == "text/csv":
         ms = measurements_from_csv(model, raw, angle_unit, length_unit, frame)
     elif content_type == "multipart/form-data" and form is not None:
@@ -240,6 +247,7 @@ def _create(
                 loc=["query"],
             )
         ms = measurements_from_import(model, form)
+        angle_unit = _form_text(form.get("angle_unit"))
     else:
         raise ApiError(
             415,
@@ -248,7 +256,7 @@ def _create(
             code="unsupported-media-type",
             loc=["header", "content-type"],
         )
-    extra = plausibility_warnings(model, ms)
+    extra = plausibility_warnings(model, ms, angle_unit)
     if extra:
         ms = replace(ms, warnings=tuple(dict.fromkeys([*ms.warnings, *extra])))
     row, created = _store(db, settings, principal.tenant, robot_id, ms)

@@ -23,9 +23,13 @@ def _fmt_q(v: float, kind: str) -> str:
     return f"{v * 1e3:.1f} mm" if kind == "prismatic" else f"{v:.3g} rad ({v * DEG_PER_RAD:.1f}°)"
 
 
-def joint_reasons(model: Any, q: FloatArray, *, options: VerdictOptions, role: str) -> list[Reason]:
+def joint_reasons(
+    model: Any, q: FloatArray, *, options: VerdictOptions, role: str, angle_unit: str | None = None
+) -> list[Reason]:
     """Joint values ``q`` (m, n; rad / m, the robot's order) against the robot's limits and
-    the angle unit they were declared in."""
+    the angle unit they were declared in (``angle_unit``; None: not known, read as rad)."""
+    if angle_unit == "deg":
+        return _declared_degrees_reasons(model, q, options=options, role=role)
     Q = np.atleast_2d(np.asarray(q, dtype=float))
     out: list[Reason] = []
     if Q.size == 0:
@@ -55,6 +59,33 @@ def joint_reasons(model: Any, q: FloatArray, *, options: VerdictOptions, role: s
     others = rev_out + [i for i in limited if i not in rev and out_mask[i].any()]
     if others:
         out.append(_limits_reason(Q, joints, others, out_mask, role))
+    return out
+
+
+def _declared_degrees_reasons(
+    model: Any, q: FloatArray, *, options: VerdictOptions, role: str
+) -> list[Reason]:
+    """Joint values declared in degrees: they cannot be degrees declared as rad. A revolute value
+    outside its limits and beyond ±540° is impossible (read as radians it is further out still);
+    radian numbers declared as degrees and other values outside the limits as for rad."""
+    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    if Q.size == 0:
+        return []
+    joints = list(model.joints)
+    outside = _limit_test(joints, options.limit_tolerance)
+    limited = [i for i, j in enumerate(joints) if math.isfinite(j.lower) and math.isfinite(j.upper)]
+    rev = [i for i in limited if joints[i].kind == "revolute"]
+    out_mask = {i: outside(Q[:, i], i) for i in limited}
+    far = {i: out_mask[i] & (np.abs(Q[:, i]) > DEG_AS_RAD_MIN) for i in rev}
+    impossible = [i for i in rev if far[i].any()]
+    out: list[Reason] = []
+    if impossible:
+        out.append(_impossible_reason(Q, joints, impossible, out_mask, far, role, unit="deg"))
+    others = [i for i in limited if out_mask[i].any()]
+    if others:
+        out.append(_limits_reason(Q, joints, others, out_mask, role))
+    if not out and rev and Q.shape[0] >= 3:
+        out += _radians_reason(Q, joints, rev, outside, role)
     return out
 
 
@@ -101,17 +132,24 @@ def _impossible_reason(
     out_mask: dict[int, BoolArray],
     as_deg: dict[int, BoolArray],
     role: str,
+    unit: str = "rad",
 ) -> Reason:
-    """``joint-values-impossible``: outside the limits read as radians and as degrees."""
+    """``joint-values-impossible``: outside the limits read as radians and as degrees (the
+    value shown in the declared ``unit``)."""
     i = impossible[0]
     row = int(np.flatnonzero(out_mask[i] & as_deg[i])[0])
     v = float(Q[row, i])
+    shown, readings = (
+        (f"{v * DEG_PER_RAD:.4g}°", "degrees and as radians")
+        if unit == "deg"
+        else (f"{v:.4g} rad", "radians and as degrees")
+    )
     return Reason(
         "joint-values-impossible",
         "rejected",
-        f"joint {joints[i].name} of the {role} is {v:.4g} rad in pose "
+        f"joint {joints[i].name} of the {role} is {shown} in pose "
         f"{row + 1}: outside its limits [{joints[i].lower * DEG_PER_RAD:.1f}°, "
-        f"{joints[i].upper * DEG_PER_RAD:.1f}°] read as radians and as degrees",
+        f"{joints[i].upper * DEG_PER_RAD:.1f}°] read as {readings}",
         {
             "set": role,
             "joints": [joints[k].name for k in impossible],
@@ -172,7 +210,7 @@ def _limits_reason(
     return Reason(
         "joints-outside-limits",
         "suspect",
-        f"the {role} have joint values outside the robot's limits: {text}; check the "
+        f"joint values of the {role} lie outside the robot's limits: {text}; check the "
         "robot model, the joint order and the angle unit",
         {"set": role, "joints": items},
     )
@@ -237,13 +275,19 @@ def length_reasons(model: Any, ms: Any, *, role: str) -> list[Reason]:
 
 
 def check_measurements(
-    model: Any, ms: Any, *, options: VerdictOptions | None = None, role: str = "measurements"
+    model: Any,
+    ms: Any,
+    *,
+    options: VerdictOptions | None = None,
+    role: str = "measurements",
+    angle_unit: str | None = None,
 ) -> tuple[Reason, ...]:
     """The data gates (joint limits and angle unit, length scale) of one measurement set for
     ``model``, without a fit: the warnings of an upload and the first gates of :func:`assess`.
-    ``ms`` has the robot's joints in order (``MeasurementSet.reorder_joints``)."""
+    ``ms`` has the robot's joints in order (``MeasurementSet.reorder_joints``); ``angle_unit``
+    is the unit its joint values were declared in, when known."""
     o = options or VerdictOptions()
-    joints = joint_reasons(model, ms.q, options=o, role=role)
+    joints = joint_reasons(model, ms.q, options=o, role=role, angle_unit=angle_unit)
     if any(r.code.startswith("angles-look-like") for r in joints):
         return tuple(joints)  # the nominal tool positions at wrong angles say nothing
     return tuple(joints + length_reasons(model, ms, role=role))
