@@ -2162,7 +2162,8 @@ paths:
                     type: array
                     items:
                       type: string
-                    description: joints whose offset the tool points cannot see (held at 0)
+                    description: 'joints whose offset the tool points cannot see (held at 0): every point
+                      within 0.1 mm of the joint''s axis'
                   accuracy:
                     type: object
                     properties:

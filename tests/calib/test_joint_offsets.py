@@ -144,6 +144,20 @@ def test_an_offset_the_points_do_not_see_is_held_and_named():
     assert any("wrist_3_joint" in line for line in jo.accuracy_lines())
 
 
+def test_an_offset_the_points_barely_see_is_held_not_fitted_wild():
+    """The marker identified a few µm off the UR10's wrist_3 axis (a reflector at tool0 with its
+    offset free) and a truth with general errors: that offset is held at 0 and named, not
+    fitted to hundreds of turns through a µm lever."""
+    from tests.support.scenarios import perturbed_placements
+
+    ur10 = robots.load("ur10")
+    truth = perturbed_placements(ur10, np.random.default_rng(3))
+    near_axis = np.array([[1.9e-6, -0.4e-6, 0.6e-3]])
+    jo = joint_offsets(ur10, truth, marker_offsets=near_axis, T_tracker_base=np.eye(4))
+    assert jo.undetermined == ("wrist_3_joint",) and jo.offsets[5] == 0.0
+    assert np.all(np.abs(np.degrees(jo.offsets)) < 5.0)
+
+
 def test_measurements_of_other_markers_are_refused(calibrated):
     _, result, train, _ = calibrated
     from kinecal.calib.data.measurements import MeasurementSet

@@ -128,7 +128,8 @@ JOINT_OFFSETS_SCHEMA: dict[str, Any] = {
         "undetermined": {
             "type": "array",
             "items": {"type": "string"},
-            "description": "joints whose offset the tool points cannot see (held at 0)",
+            "description": "joints whose offset the tool points cannot see (held at 0): every"
+            " point within 0.1 mm of the joint's axis",
         },
         "accuracy": {
             "type": "object",

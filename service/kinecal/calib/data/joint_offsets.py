@@ -50,8 +50,10 @@ Array = NDArray[np.float64]
 #: Configurations of the fit when no training configurations are given.
 DEFAULT_FIT_POSES = 256
 #: A joint offset that moves the tool points by less than this (m per rad, RMS over the fit
-#: points) is not determined by them (e.g. the last joint's with every point on its axis).
-UNDETERMINED_M_PER_RAD = 1e-9
+#: points: 0.1 mm per rad, under 2 µm per degree, below a tracker's noise) is not determined by
+#: them (e.g. the last joint's with every point on or within a few µm of its axis, where a fit
+#: would turn it by any amount to absorb the other links' errors).
+UNDETERMINED_M_PER_RAD = 1e-4
 
 
 @dataclass(frozen=True)
@@ -259,7 +261,8 @@ class JointOffsets:
         ]
         if self.undetermined:
             out.append(
-                "not determined by the tool points (every point on the joint's axis), held at "
+                "not determined by the tool points (every point within 0.1 mm of the joint's axis), "
+                "held at "
                 "0: " + ", ".join(self.undetermined)
             )
         if self.vs_model_validation is not None:
