@@ -190,6 +190,14 @@ def test_correction_too_large(setup):
     names = {p["name"] for p in r.details["parameters"]}
     assert names and all(result.parameter(n).estimated for n in names)
     assert all(abs(result.parameter(n).delta) > 1e-4 for n in names if not n.startswith("alpha"))
+    # the angle bound alone (0.1°): only angle parameters turned by more are named
+    turned = result.assessed(VerdictOptions(max_angle_correction=math.radians(0.1)))
+    r = reason(turned.verdict, "correction-too-large")
+    assert r.details["bound_deg"] == pytest.approx(0.1) and r.details["parameters"]
+    assert all(p["unit"] == "deg" and abs(p["delta"]) > 0.1 for p in r.details["parameters"])
+    # the defaults: 2° per angle; no correction of this campaign reaches them
+    assert VerdictOptions().max_angle_correction == pytest.approx(math.radians(2.0))
+    assert "correction-too-large" not in result.verdict.codes
     # the default bound is derived from the robot: max(5 mm, 2 % of the stretched-out arm)
     assert VerdictOptions().length_bound(nominal) == pytest.approx(0.02 * reach(nominal))
     assert 1.0 < reach(nominal) < 1.6
