@@ -142,3 +142,28 @@ def test_residual_model_is_declared_once_for_rest_and_cli():
     assert ResidualModelCreate in choices
     p = _subparser("calibrate")
     assert {a.dest: a.default for a in p._actions}["residual_model"] is None  # none by default
+
+
+#: Plan options whose REST field and flag are in the request's length unit: None there means
+#: the core's default (SI), filled in after the conversion.
+PLAN_UNIT_DEFAULTS = {"r_min", "r_max", "markers"}
+
+
+def test_every_plan_option_default_is_the_cores_everywhere():
+    """Not only the criterion: every PlanOptions field that REST or the plan command takes has
+    the core's default there (or None where the value is in the request's length unit)."""
+    cli = {a.dest: a.default for a in _subparser("plan")._actions}
+    checked = 0
+    for f in dataclasses.fields(PlanOptions):
+        if f.default is dataclasses.MISSING:
+            continue
+        for where, defaults in (("REST", PlanCreate.model_fields), ("CLI", cli)):
+            if f.name not in defaults:
+                continue
+            given = defaults[f.name]
+            given = getattr(given, "default", given)
+            if given is None and f.name in PLAN_UNIT_DEFAULTS:
+                continue
+            assert given == f.default, (where, f.name, given, f.default)
+            checked += 1
+    assert checked >= 30
