@@ -68,7 +68,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--attenuation",
         type=float,
         default=0.7,
-        help="layer attenuation α: each layer gets α times the points of the next outer one (default 0.7)",
+        help="layer attenuation α: each layer gets α times the points of the next outer one"
+        " (default 0.7)",
     )
     p.add_argument("--rounding", choices=ROUNDINGS, default="paper")
     p.add_argument("--validation", type=int, default=10, help="validation poses (default 10)")

@@ -261,9 +261,8 @@ class JointOffsets:
         ]
         if self.undetermined:
             out.append(
-                "not determined by the tool points (every point within 0.1 mm of the joint's axis), "
-                "held at "
-                "0: " + ", ".join(self.undetermined)
+                "not determined by the tool points (every point within 0.1 mm of the joint's "
+                "axis), held at 0: " + ", ".join(self.undetermined)
             )
         if self.vs_model_validation is not None:
             v = self.vs_model_validation
