@@ -101,6 +101,29 @@ def test_impossible_joint_values(setup):
     assert "joint_2" in r.message
 
 
+def test_declared_degrees_are_never_degrees_declared_as_rad(setup):
+    nominal, _, _, train, _ = setup
+    q = np.array(train.q)
+    q[4, 1] = math.radians(2745.0)  # a degree column's value 15x outside the limits
+    bad = with_q(train, q)
+    # the declared unit unknown (a job): read as rad, it looks like degrees
+    assert "angles-look-like-degrees" in [r.code for r in check_measurements(nominal, bad)]
+    reasons = check_measurements(nominal, bad, angle_unit="deg")
+    assert [r.code for r in reasons] == ["joint-values-impossible", "joints-outside-limits"]
+    r = reasons[0]
+    assert r.severity == "rejected" and r.details["pose_index"] == 4
+    assert "2745°" in r.message and "joint_2" in r.message and "angle_unit" not in r.message
+    # a few degrees outside: suspect only, in either declaration
+    q[4, 1] = math.radians(200.0)
+    for unit in (None, "deg"):
+        reasons = check_measurements(nominal, with_q(train, q), angle_unit=unit)
+        assert [r.code for r in reasons] == ["joints-outside-limits"], unit
+        assert reasons[0].message.startswith("joint values of the measurements lie outside")
+    # radian numbers declared as degrees are still seen
+    reasons = check_measurements(nominal, with_q(train, np.radians(train.q)), angle_unit="deg")
+    assert [r.code for r in reasons] == ["angles-look-like-radians"]
+
+
 def test_joints_outside_limits_is_suspect(setup):
     nominal, _, _, train, _ = setup
     q = np.array(train.q)
@@ -167,6 +190,14 @@ def test_correction_too_large(setup):
     names = {p["name"] for p in r.details["parameters"]}
     assert names and all(result.parameter(n).estimated for n in names)
     assert all(abs(result.parameter(n).delta) > 1e-4 for n in names if not n.startswith("alpha"))
+    # the angle bound alone (0.1°): only angle parameters turned by more are named
+    turned = result.assessed(VerdictOptions(max_angle_correction=math.radians(0.1)))
+    r = reason(turned.verdict, "correction-too-large")
+    assert r.details["bound_deg"] == pytest.approx(0.1) and r.details["parameters"]
+    assert all(p["unit"] == "deg" and abs(p["delta"]) > 0.1 for p in r.details["parameters"])
+    # the defaults: 2° per angle; no correction of this campaign reaches them
+    assert VerdictOptions().max_angle_correction == pytest.approx(math.radians(2.0))
+    assert "correction-too-large" not in result.verdict.codes
     # the default bound is derived from the robot: max(5 mm, 2 % of the stretched-out arm)
     assert VerdictOptions().length_bound(nominal) == pytest.approx(0.02 * reach(nominal))
     assert 1.0 < reach(nominal) < 1.6
