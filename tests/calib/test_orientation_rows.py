@@ -294,3 +294,30 @@ def test_compliant_problem_with_orientations_matches_central_differences():
     assert np.abs(J[n_pts:, prob.n_parameters :]).max() > 0  # compliance turns the tool too
     re = comp.rotation_errors(x)
     assert np.isfinite(re[:, 0]).sum() == 3 * 9 and np.isnan(re[:, 1]).all()
+
+
+def test_orientations_determine_what_points_leave_open_at_the_flange():
+    """One marker at the flange of the space manipulator: points leave tool0's orientation
+    open; a 6-DoF probe determines all of it but the turn about the marker's own rotation
+    (taken up by the probe's rotation parameters), and with the probe's pose on the flange
+    known, everything."""
+    from kinecal.calib.problem.flange import flange_disclosure
+
+    nominal = robots.load("space-manipulator")
+    rng = np.random.default_rng(0)
+    q = nominal.random_configurations(20, rng)
+
+    def disclosure(orientation_sigma, **options):
+        sim = simulate(nominal, q, rng=rng, sigma=SIGMA_M, attach_sigma=True,
+                       orientation_sigma=orientation_sigma)  # fmt: skip
+        prob = build_problem(nominal, sim.measurements, error_model=ErrorModelOptions(**options))
+        return prob.identifiability.unidentifiable, flange_disclosure(prob)
+
+    points, f_points = disclosure(None, markers=False)
+    assert set(points) == {"theta5", "theta6", "alpha6"} and len(f_points.rotations) == 3
+    assert f_points.message.startswith("tool0's orientation (about every axis)")
+    assert "6-DoF probe" in f_points.recommendation
+    six, f_six = disclosure(SIGMA_RAD, markers=False)
+    assert six == ("theta6",) and len(f_six.rotations) == 1 and not f_six.translations
+    known, f_known = disclosure(SIGMA_RAD, markers=False, fixed=("marker.r*",))
+    assert known == () and f_known.determined

@@ -77,7 +77,8 @@ class FlangeDisclosure:
         if self.translations:
             parts.append(f"{self.tool_frame}'s position {_along(self.translations)}")
         if self.rotations:
-            parts.append(f"its orientation {_about(self.rotations)}")
+            subject = "its" if self.translations else f"{self.tool_frame}'s"
+            parts.append(f"{subject} orientation {_about(self.rotations)}")
         by = [g for g in self.absorbed_by if g == "marker"]
         text = (
             " and ".join(parts)
@@ -101,13 +102,15 @@ class FlangeDisclosure:
         tips = []
         if self.translations and "marker" in self.absorbed_by:
             tips.append(
-                "hold the marker offset at its known value (markers false with marker_offsets,"
-                " e.g. a reflector in a nest at the flange)"
+                "hold the marker offset at its known value (over REST markers false with"
+                " marker_offsets, on the CLI --no-markers --marker NAME=X,Y,Z; e.g. a reflector"
+                " in a nest at the flange)"
             )
         if self.rotations:
             tips.append(
                 "measure two or three markers at known places off the last joint's axis"
-                " (they see the flange's orientation)"
+                " (they see the flange's orientation), or a 6-DoF probe whose rotation on the"
+                " flange is known (its rotation parameters held)"
             )
         if not tips:
             tips.append("add poses that move the undetermined directions")
