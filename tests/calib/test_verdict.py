@@ -271,3 +271,27 @@ def test_verdict_options_validate_and_convert():
         VerdictOptions(residual_suspect=10, residual_reject=5)
     with pytest.raises(InvalidInput):
         VerdictOptions(max_angle_correction=-1)
+
+
+@pytest.mark.parametrize(("mistake", "severity"), [("xyzw", "rejected"), ("sigma/10", "suspect")])
+def test_rotation_residual_above_noise(setup, mistake, severity):
+    """6-DoF data: quaternions written (x, y, z, w) are rejected, a rotation σ declared 10×
+    too small is suspect, the data as measured are accepted."""
+    nominal, truth, q, _, _ = setup
+    sigma_rad = math.radians(0.01)
+    six = sim.simulate(
+        truth, q[:30], rng=np.random.default_rng(3), sigma=SIGMA, attach_sigma=True,
+        orientation_sigma=sigma_rad, marker_rotations=np.array([[0.3, -0.2, 0.9]]),
+    ).measurements  # fmt: skip
+    assert "rotation-residual-above-noise" not in fit(nominal, six).verdict.codes
+    quat, sig_rot = np.array(six.orientations), np.array(six.sigma_rotation)
+    if mistake == "xyzw":
+        quat = np.roll(quat, -1, axis=-1)
+    else:
+        sig_rot = sig_rot / 10
+    wrong = MeasurementSet.create(
+        six.joint_names, six.q, six.points, frame=six.frame, sigma=six.sigma,
+        orientations=quat, sigma_rotation=sig_rot,
+    )  # fmt: skip
+    r = reason(fit(nominal, wrong).verdict, "rotation-residual-above-noise")
+    assert r.severity == severity and r.details["ratio"] > 2

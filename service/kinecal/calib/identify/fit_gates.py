@@ -152,6 +152,45 @@ def residual_reasons(result: Any, o: VerdictOptions) -> list[Reason]:
     return out
 
 
+def rotation_reasons(result: Any, o: VerdictOptions) -> list[Reason]:
+    """6-DoF sets: the rotation residual after the fit (RMS per axis over the orientations in
+    the fit) against the median rotation σ of the set, with the position gate's multiples."""
+    problem = result.problem
+    ms = problem.measurements
+    errors = getattr(problem, "rotation_errors", None)
+    if errors is None or getattr(ms, "sigma_rotation", None) is None or not ms.n_orientations:
+        return []
+    e = np.array(errors(result.x), dtype=float)  # (m, k, 3) rad
+    keep = getattr(problem, "keep", None)  # the robust fit's inliers
+    if keep is not None:
+        e[~np.asarray(keep, dtype=bool)] = np.nan
+    e = e[np.isfinite(e).all(axis=2)]
+    if not e.size:
+        return []
+    rms_axis = math.sqrt(float(np.mean(e * e)))
+    sigma = float(np.median(ms.sigma_rotation[ms.oriented]))
+    ratio = rms_axis / sigma
+    if ratio <= o.residual_suspect:
+        return []
+    sev: Severity = "rejected" if ratio > o.residual_reject else "suspect"
+    return [
+        Reason(
+            "rotation-residual-above-noise",
+            sev,
+            f"after the fit the rotation residual is {rms_axis * DEG_PER_RAD:.4g}° RMS per "
+            f"axis, {ratio:.3g}× the rotation σ {sigma * DEG_PER_RAD:.3g}°: the orientations "
+            "do not fit the model (quaternions written (x, y, z, w) instead of (w, x, y, z), "
+            "another angle convention, the orientation of another frame, or a rotation σ "
+            "far too small)",
+            {
+                "rms_axis_deg": rms_axis * DEG_PER_RAD,
+                "sigma_deg": sigma * DEG_PER_RAD,
+                "ratio": ratio,
+            },
+        )
+    ]
+
+
 def convergence_reasons(result: Any) -> list[Reason]:
     status = str(result.status)
     if status == "converged":

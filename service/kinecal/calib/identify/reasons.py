@@ -34,6 +34,7 @@ CODES: tuple[str, ...] = (
     "frame-looks-like-tracker",
     "correction-too-large",
     "residual-above-noise",
+    "rotation-residual-above-noise",
     "validation-above-training",
     "not-converged",
 )

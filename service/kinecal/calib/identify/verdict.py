@@ -28,6 +28,10 @@ code                           severity    when
 ``residual-above-noise``       suspect /   training residual after the fit, RMS per axis,
                                rejected    above ``residual_suspect`` / ``residual_reject`` ×
                                            the noise σ (given, else ``assumed_sigma``)
+``rotation-residual-above-noise``  suspect /  6-DoF sets: the rotation residual after the fit,
+                               rejected    RMS per axis, above the same multiples of the
+                                           rotation σ (quaternions written (x, y, z, w),
+                                           another angle convention, another frame)
 ``validation-above-training``  suspect /   validation mean error above ``validation_suspect`` /
                                rejected    ``validation_reject`` × the training one (and above
                                            the noise floor)
@@ -49,7 +53,13 @@ from __future__ import annotations
 from typing import Any
 
 from .data_gates import check_measurements
-from .fit_gates import convergence_reasons, correction_reasons, frame_reasons, residual_reasons
+from .fit_gates import (
+    convergence_reasons,
+    correction_reasons,
+    frame_reasons,
+    residual_reasons,
+    rotation_reasons,
+)
 from .reasons import CODES, STATUSES, Reason, Verdict, VerdictOptions, reach
 
 __all__ = [
@@ -86,5 +96,6 @@ def assess(result: Any, options: VerdictOptions | None = None) -> Verdict:
             reasons += frame_reasons(problem, bound_m, o.max_angle_correction)
     reasons += correction_reasons(result, bound_m, o.max_angle_correction)
     reasons += residual_reasons(result, o)
+    reasons += rotation_reasons(result, o)
     reasons += convergence_reasons(result)
     return Verdict.of(reasons)
