@@ -16,6 +16,7 @@ the corrected model uses is ``value`` (the nominal one). Every result carries a
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -34,6 +35,7 @@ from .metrics import (
     error_statistics_from_json,
 )
 from .residual_model import ResidualModel
+from .rotation_result import RotationStatistics, rotation_json, rotations_from_json
 from .stored_result import (
     StoredProblem,
     float_or_nan,
@@ -208,7 +210,10 @@ class CalibrationResult:
     (module :mod:`kinecal.calib.identify.base`); ``timing_s`` wall time of solve + result,
     ``solve_s`` of the solver alone. ``residual_model``: the learned residual model fitted on
     top (:func:`~kinecal.calib.identify.residual_fit.fit_residual_model`), or None; the
-    corrected model stays geometric.
+    corrected model stays geometric. With measured orientations (6-DoF): ``rotation_statistics``
+    the rotation errors before and after (rad, :mod:`.rotation_result`; None without) and
+    ``marker_rotations`` ``{marker: R_tool_marker (3, 3)}`` the identified marker frames of the
+    oriented markers (empty without).
     """
 
     method: str
@@ -240,6 +245,8 @@ class CalibrationResult:
     #: the validation set is repeated; :mod:`kinecal.calib.identify.iso9283`).
     accuracy_test: AccuracyTest | None = None
     residual_model: ResidualModel | None = None
+    rotation_statistics: RotationStatistics | None = None
+    marker_rotations: Mapping[str, FloatArray] = field(default_factory=dict)
 
     def assessed(self, options: VerdictOptions | None = None) -> CalibrationResult:
         """This result with its verdict computed again with ``options`` (bounds)."""
@@ -327,6 +334,7 @@ class CalibrationResult:
             "verdict": self.verdict.to_json(),
             "accuracy_test": None if self.accuracy_test is None else self.accuracy_test.to_json(),
             **self._setup_json(),
+            **rotation_json(self.rotation_statistics, self.marker_rotations),
             **(
                 {"residual_model": self.residual_model.to_json()}
                 if self.residual_model is not None
@@ -383,7 +391,8 @@ class CalibrationResult:
         markers, offsets = stored_markers(doc)
         T = stored_registration(doc)
         options = ErrorModelOptions.from_json(stored_field(doc, "error_model_options"))
-        em = stored_error_model(model, options, params, markers, offsets, T)
+        rot_stats, rotations = rotations_from_json(doc)
+        em = stored_error_model(model, options, params, markers, offsets, T, rotations)
         x, free, cov = stored_covariance(params)
         pose_ids = tuple(str(i) for i in stored_field(doc, "pose_ids"))
         res, out = stored_residuals(doc, pose_ids, markers)
@@ -427,6 +436,8 @@ class CalibrationResult:
                 if doc.get("residual_model") is None
                 else ResidualModel.from_json(doc["residual_model"])
             ),
+            rotation_statistics=rot_stats,
+            marker_rotations=rotations,
         )
 
 

@@ -1,6 +1,7 @@
 """From a solver's output to a :class:`~kinecal.calib.identify.result.CalibrationResult`
 (:func:`build_result`): per-point errors and residuals, the parameter covariance (σ² (JᵀJ)⁻¹ on
-the free parameters, SI) and the statistics before and after.
+the free parameters, SI), the statistics before and after and, with measured orientations, the
+rotation errors before and after and the identified marker frames.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from .iso9283 import AccuracyTest, accuracy_test, group_visits
 from .metrics import error_statistics, point_errors
 from .options import Options, loss_options, options_to_dict
 from .result import CalibrationResult, ParameterResult, Statistics
+from .rotation_result import identified_marker_rotations, rotation_statistics
 from .verdict import assess
 
 
@@ -208,6 +210,8 @@ def build_result(
         solve_s=solve_s,
         problem=problem,
         accuracy_test=_accuracy_test(problem, x0, x, val),
+        rotation_statistics=rotation_statistics(problem, x0, x),
+        marker_rotations=identified_marker_rotations(problem, x),
     )
     return replace(result, verdict=assess(result))
 

@@ -6,6 +6,7 @@ identifiability figures, and the residuals and outlier flags (mm in the document
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -145,12 +146,17 @@ def stored_error_model(
     markers: tuple[str, ...],
     offsets: FloatArray,
     T: FloatArray,
+    rotations: Mapping[str, FloatArray] | None = None,
 ) -> Any:
     """The error model a stored result was identified with, rebuilt on ``model``; raises
-    :class:`~kinecal.calib.errors.InvalidInput` when its parameters are not the stored ones."""
+    :class:`~kinecal.calib.errors.InvalidInput` when its parameters are not the stored ones.
+    ``rotations``: the stored marker frames ``{marker: R_tool_marker}`` of the oriented markers
+    (6-DoF): they get their rotation parameters back, started where the stored deltas lead to
+    the stored rotation."""
     from ..errors import InvalidInput
     from ..problem.error_model import build_error_model
 
+    oriented, R0 = _stored_marker_frames(params, markers, rotations or {})
     em = build_error_model(
         model,
         options,
@@ -158,6 +164,8 @@ def stored_error_model(
         marker_p0=offsets,
         T_tracker_base0=T,
         registration=any(p.group == "registration" for p in params),
+        oriented=oriented,
+        marker_R0=R0,
     )
     names = tuple(p.name for p in params)
     if tuple(em.names) != names:
@@ -168,3 +176,30 @@ def stored_error_model(
             loc=["result", "parameters"],
         )
     return em
+
+
+def _stored_marker_frames(
+    params: tuple[Any, ...], markers: tuple[str, ...], rotations: Mapping[str, FloatArray]
+) -> tuple[tuple[int, ...], FloatArray | None]:
+    """The oriented markers (indices, marker order) and the starting rotations R0 (o, 3, 3)
+    with ``exp([r]×) · R0`` the stored rotation at the stored rotation vector r (rad)."""
+    import pinocchio as pin
+
+    from ..errors import InvalidInput
+
+    unknown = sorted(set(rotations) - set(markers))
+    if unknown:
+        raise InvalidInput(
+            f"marker_rotations names marker {unknown[0]!r}, which is not among the markers",
+            loc=["result", "marker_rotations", unknown[0]],
+        )
+    oriented = tuple(j for j, name in enumerate(markers) if name in rotations)
+    if not oriented:
+        return (), None
+    value = {p.name: float(p.value) for p in params}
+    R0 = []
+    for j in oriented:
+        name = markers[j]
+        r = np.array([value.get(f"{name}.r{c}", 0.0) for c in "xyz"])
+        R0.append(pin.exp3(r).T @ np.asarray(rotations[name], dtype=float))
+    return oriented, np.array(R0)
