@@ -2,7 +2,9 @@
 
 The corrected URDF is the input URDF with corrected joint origins and nothing else changed
 (names, limits, inertias, visuals, mesh paths kept: see :meth:`RobotModel.with_chain`). Marker
-frames may be added as fixed child links of the tool frame. The tracker registration
+frames may be added as fixed child links of the tool frame: at the identified offset, and for a
+marker whose orientation was measured (6-DoF) with the identified rotation ``R_tool_marker``
+(URDF rpy), else with the tool frame's orientation. The tracker registration
 ``T_tracker_base`` is *not* baked into the robot: it belongs to the measurement setup and is
 reported in the result.
 
@@ -41,12 +43,16 @@ def add_marker_frames(
     tool_frame: str,
     markers: Mapping[str, Sequence[float] | Array],
     notes: Sequence[str] = (),
+    rotations: Mapping[str, Array] | None = None,
 ) -> str:
     """``xml`` with one fixed link ``<marker>`` per marker under ``tool_frame`` (offsets in m,
     tool frame) and the ``notes`` as comments, inserted before ``</robot>``; the rest of the
-    text is kept as written. Names must be URDF-safe and must not clash with existing links."""
+    text is kept as written. Names must be URDF-safe and must not clash with existing links.
+    ``rotations``: ``{marker: R_tool_marker (3, 3)}`` of the markers whose frame orientation was
+    identified (their joint's rpy); the others keep the tool frame's orientation (rpy 0)."""
     if not markers and not notes:
         return xml
+    rotations = rotations or {}
     root = ET.fromstring(xml)
     existing = {el.get("name") for el in root.findall("link")}
     lines = [f"  {_comment('kinecal: ' + note)}" for note in notes]
@@ -61,16 +67,29 @@ def add_marker_frames(
         if v.shape != (3,) or not np.all(np.isfinite(v)):
             raise InvalidInput(f"marker {name!r} offset must be 3 finite numbers (m)")
         xyz = " ".join(fmt(c) for c in v)
+        rpy = _marker_rpy(name, rotations.get(name))
         lines += [
             f"  {_comment(f'kinecal: calibrated marker {name} (fixed frame on {tool_frame})')}",
             f'  <link name="{link}"/>',
             f'  <joint name="{link}_fixed_joint" type="fixed">',
             f'    <parent link="{tool_frame}"/>',
             f'    <child link="{link}"/>',
-            f'    <origin xyz="{xyz}" rpy="0 0 0"/>',
+            f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
             "  </joint>",
         ]
     return insert_before_root_end(xml, "\n".join(lines) + "\n")
+
+
+def _marker_rpy(name: str, R: Array | None) -> str:
+    """The URDF rpy text (rad) of a marker frame's rotation in the tool frame; "0 0 0" without."""
+    if R is None:
+        return "0 0 0"
+    from ..robot.transforms import matrix_rpy
+
+    Ra = np.asarray(R, dtype=float)
+    if Ra.shape != (3, 3) or not np.all(np.isfinite(Ra)):
+        raise InvalidInput(f"marker {name!r} rotation must be a finite 3x3 matrix")
+    return " ".join(fmt(a) for a in matrix_rpy(Ra))
 
 
 @dataclass(frozen=True)
@@ -127,11 +146,13 @@ def corrected_urdf(
     model: RobotModel,
     markers: Mapping[str, Sequence[float] | Array] | None = None,
     notes: Sequence[str] = (),
+    rotations: Mapping[str, Array] | None = None,
 ) -> str:
     """The URDF of the identified ``model`` (already corrected through ``with_chain``), with
-    the calibrated marker frames added when given (name -> offset in the tool frame, m) and
-    ``notes`` as comments (e.g. the flange disclosure)."""
-    return add_marker_frames(model.urdf, model.tool_frame, markers or {}, notes)
+    the calibrated marker frames added when given (name -> offset in the tool frame, m; the
+    ``rotations`` name -> R_tool_marker of those with a measured orientation) and ``notes`` as
+    comments (e.g. the flange disclosure)."""
+    return add_marker_frames(model.urdf, model.tool_frame, markers or {}, notes, rotations)
 
 
 def corrected_dh(
@@ -186,7 +207,8 @@ def export_result(
     tolerance_m: float = EXPORT_CHECK_TOLERANCE_M,
 ) -> ExportedModel:
     """The corrected URDF (and DH table for a ``dh`` error model on a DH robot) of ``result``,
-    with its calibrated marker frames (URDF-safe names only) and the flange disclosure as a
+    with its calibrated marker frames (URDF-safe names only; oriented by the identified
+    rotations of 6-DoF markers, ``result.marker_rotations``) and the flange disclosure as a
     comment, reloaded by Pinocchio and compared on the configurations ``q`` (N, n).
     ``flange``: the disclosure's JSON; default computed from the result's problem."""
     from ..problem.flange import flange_disclosure
@@ -202,7 +224,9 @@ def export_result(
             geometric = geometric.base
         x = np.asarray(result.x, dtype=float)[: len(geometric.parameters)]
         flange = flange_disclosure(geometric, x).to_json()
-    urdf = corrected_urdf(model, markers, notes=flange_notes(flange))
+    identified = getattr(result, "marker_rotations", None) or {}
+    rotations = {name: R for name, R in identified.items() if name in markers}
+    urdf = corrected_urdf(model, markers, notes=flange_notes(flange), rotations=rotations)
     options = getattr(result.problem, "options", None)
     kind = getattr(options, "kind", None)
     if kind is None:
