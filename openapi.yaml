@@ -3038,6 +3038,27 @@ components:
           description: 'With a residual model only: kind, used, reason (the cross-validated decision),
             cross_validation (geometric_mean_mm, model_mean_mm), hyperparameters, training and excluded
             poses, and its fitted state (explicit coefficients).'
+        rotation_statistics:
+          anyOf:
+          - $ref: '#/components/schemas/RotationStatisticsPublic'
+          - type: 'null'
+          description: 'With measured orientations (6-DoF) only: the rotation errors before and after,
+            deg (absent for position-only measurements).'
+        marker_rotations:
+          anyOf:
+          - additionalProperties:
+              $ref: '#/components/schemas/MarkerRotationPublic'
+            type: object
+          - type: 'null'
+          title: Marker Rotations
+          description: 'With measured orientations (6-DoF) only: marker -> its identified frame in the
+            tool frame (the markers whose orientation was measured).'
+        marker_rotations_unit:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Marker Rotations Unit
+          description: How marker_rotations are given (with them only).
         export_check:
           $ref: '#/components/schemas/ExportCheckPublic'
         registration:
@@ -4389,6 +4410,32 @@ components:
       - error
       - links
       title: JobPublic
+    MarkerRotationPublic:
+      properties:
+        quaternion_wxyz:
+          items:
+            type: number
+          type: array
+          maxItems: 4
+          minItems: 4
+          title: Quaternion Wxyz
+          description: Unit quaternion [w, x, y, z], w >= 0.
+        rpy_deg:
+          items:
+            type: number
+          type: array
+          maxItems: 3
+          minItems: 3
+          title: Rpy Deg
+          description: URDF roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll)), deg.
+      type: object
+      required:
+      - quaternion_wxyz
+      - rpy_deg
+      title: MarkerRotationPublic
+      description: |-
+        The identified frame of a marker whose orientation was measured: R_tool_marker, the
+        rotation of the marker frame in the tool frame.
     MeasurementPublic:
       properties:
         id:
@@ -5700,6 +5747,79 @@ components:
       - stable
       - inliers
       title: RobustPublic
+    RotationBeforeAfterPublic:
+      properties:
+        before:
+          $ref: '#/components/schemas/RotationErrorStatisticsPublic'
+          description: Nominal robot, guessed registration and marker frames.
+        after:
+          $ref: '#/components/schemas/RotationErrorStatisticsPublic'
+          description: The calibrated model.
+      type: object
+      required:
+      - before
+      - after
+      title: RotationBeforeAfterPublic
+    RotationErrorStatisticsPublic:
+      properties:
+        n_orientations:
+          type: integer
+          title: N Orientations
+          description: Number of measured orientations.
+        mean_deg:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Mean Deg
+          description: Mean rotation error angle, deg.
+        std_deg:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Std Deg
+          description: Its standard deviation (population), deg.
+        max_deg:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Max Deg
+          description: Largest rotation error angle, deg.
+        rms_deg:
+          anyOf:
+          - type: number
+          - type: 'null'
+          title: Rms Deg
+          description: RMS rotation error angle, deg.
+      type: object
+      required:
+      - n_orientations
+      - mean_deg
+      - std_deg
+      - max_deg
+      - rms_deg
+      title: RotationErrorStatisticsPublic
+      description: |-
+        Rotation errors of the measured orientations (6-DoF) of one set: the angle between the
+        model's and the measured marker frame (|r| = sin θ of the rotation error vector r), deg.
+    RotationStatisticsPublic:
+      properties:
+        angle_unit:
+          type: string
+          title: Angle Unit
+          description: deg
+        train:
+          $ref: '#/components/schemas/RotationBeforeAfterPublic'
+        validation:
+          anyOf:
+          - $ref: '#/components/schemas/RotationBeforeAfterPublic'
+          - type: 'null'
+          description: null without a validation set with orientations.
+      type: object
+      required:
+      - angle_unit
+      - train
+      - validation
+      title: RotationStatisticsPublic
     RunParameterPublic:
       properties:
         name:

@@ -47,6 +47,46 @@ class StatisticsPublic(BaseModel):
     )
 
 
+class RotationErrorStatisticsPublic(BaseModel):
+    """Rotation errors of the measured orientations (6-DoF) of one set: the angle between the
+    model's and the measured marker frame (|r| = sin θ of the rotation error vector r), deg."""
+
+    n_orientations: int = Field(description="Number of measured orientations.")
+    mean_deg: float | None = Field(description="Mean rotation error angle, deg.")
+    std_deg: float | None = Field(description="Its standard deviation (population), deg.")
+    max_deg: float | None = Field(description="Largest rotation error angle, deg.")
+    rms_deg: float | None = Field(description="RMS rotation error angle, deg.")
+
+
+class RotationBeforeAfterPublic(BaseModel):
+    before: RotationErrorStatisticsPublic = Field(
+        description="Nominal robot, guessed registration and marker frames."
+    )
+    after: RotationErrorStatisticsPublic = Field(description="The calibrated model.")
+
+
+class RotationStatisticsPublic(BaseModel):
+    angle_unit: str = Field(description="deg")
+    train: RotationBeforeAfterPublic
+    validation: RotationBeforeAfterPublic | None = Field(
+        description="null without a validation set with orientations."
+    )
+
+
+class MarkerRotationPublic(BaseModel):
+    """The identified frame of a marker whose orientation was measured: R_tool_marker, the
+    rotation of the marker frame in the tool frame."""
+
+    quaternion_wxyz: list[float] = Field(
+        min_length=4, max_length=4, description="Unit quaternion [w, x, y, z], w >= 0."
+    )
+    rpy_deg: list[float] = Field(
+        min_length=3,
+        max_length=3,
+        description="URDF roll, pitch, yaw (R = Rz(yaw) Ry(pitch) Rx(roll)), deg.",
+    )
+
+
 class ParameterPublic(BaseModel):
     name: str
     group: str
@@ -282,6 +322,19 @@ class CalibrationResultPublic(BaseModel):
         description="With a residual model only: kind, used, reason (the cross-validated"
         " decision), cross_validation (geometric_mean_mm, model_mean_mm), hyperparameters,"
         " training and excluded poses, and its fitted state (explicit coefficients).",
+    )
+    rotation_statistics: RotationStatisticsPublic | None = Field(
+        default=None,
+        description="With measured orientations (6-DoF) only: the rotation errors before and"
+        " after, deg (absent for position-only measurements).",
+    )
+    marker_rotations: dict[str, MarkerRotationPublic] | None = Field(
+        default=None,
+        description="With measured orientations (6-DoF) only: marker -> its identified frame"
+        " in the tool frame (the markers whose orientation was measured).",
+    )
+    marker_rotations_unit: str | None = Field(
+        default=None, description="How marker_rotations are given (with them only)."
     )
     export_check: ExportCheckPublic
     registration: RegistrationPublic
