@@ -92,6 +92,30 @@ class DocumentSections:
                 "</table><p class='note'>Marker positions in the tool frame, absolute (not the"
                 " change from the nominal guess).</p>"
             )
+        out.append(self._marker_rotations())
+        return "".join(out)
+
+    def _marker_rotations(self) -> str:
+        """The identified frames of the markers whose orientation was measured (6-DoF)."""
+        rotations = self.d.get("marker_rotations")
+        if not isinstance(rotations, Mapping) or not rotations:
+            return ""
+        out = [
+            "<table id='marker-rotations-table'><tr><th class='l'>marker</th><th>roll (deg)</th>"
+            "<th>pitch (deg)</th><th>yaw (deg)</th><th class='l'>quaternion (w, x, y, z)</th>"
+            "</tr>"
+        ]
+        for name, entry in rotations.items():
+            if not isinstance(entry, Mapping):
+                continue
+            rpy = "".join(f"<td>{_f(v)}</td>" for v in (entry.get("rpy_deg") or [None] * 3)[:3])
+            quat = ", ".join(_f(v) for v in entry.get("quaternion_wxyz") or ())
+            out.append(f"<tr><td class='l'>{_e(name)}</td>{rpy}<td class='l'>({quat})</td></tr>")
+        out.append(
+            "</table><p class='note'>Marker frame orientations in the tool frame, identified "
+            "from the measured orientations (URDF roll / pitch / yaw, R = Rz(yaw) Ry(pitch) "
+            "Rx(roll)).</p>"
+        )
         return "".join(out)
 
     def _accuracy_test(self) -> str:

@@ -1,4 +1,5 @@
-"""The report sections on what the fit found: statistics before/after, the parameter table,
+"""The report sections on what the fit found: statistics before/after (positions, and rotations
+of measured orientations), the parameter table,
 identifiability, outliers, residual structure and compliance.
 """
 
@@ -58,6 +59,37 @@ class FitSections(PageSections):
                 f"<p class='note'>against the noise-free truth: mean {_f(truth.get('mean_mm'))} "
                 f"mm, max {_f(truth.get('max_mm'))} mm</p>"
             )
+        return "".join(out)
+
+    def _rotation_statistics(self) -> str:
+        """Rotation errors of measured orientations (6-DoF sets only), deg."""
+        s = self.d.get("rotation_statistics")
+        if not isinstance(s, Mapping):
+            return ""
+        out = [
+            "<h2 id='rotation-statistics'>Rotation error before / after (deg)</h2>",
+            "<table id='rotation-stats-table'><tr><th class='l'>set</th><th class='l'>stage</th>"
+            "<th>orientations</th><th>mean</th><th>std</th><th>max</th><th>RMS</th></tr>",
+        ]
+        for key in ("train", "validation"):
+            block = s.get(key)
+            if not isinstance(block, Mapping):
+                continue
+            for stage in ("before", "after"):
+                st = block.get(stage)
+                if not isinstance(st, Mapping):
+                    continue
+                n = st.get("n_orientations")
+                out.append(
+                    f"<tr><td class='l'>{_e(key)}</td><td class='l'>{stage}</td>"
+                    f"<td>{_e(n) if n is not None else '—'}</td><td>{_f(st.get('mean_deg'))}</td>"
+                    f"<td>{_f(st.get('std_deg'))}</td><td>{_f(st.get('max_deg'))}</td>"
+                    f"<td>{_f(st.get('rms_deg'))}</td></tr>"
+                )
+        out.append(
+            "</table><p class='note'>Angle between the model's and the measured marker frame of "
+            "each measured orientation (6-DoF measurements).</p>"
+        )
         return "".join(out)
 
     def _parameters(self) -> str:

@@ -123,6 +123,7 @@ class _Page(SetupSections, FitSections, OutputSections, DocumentSections):
             self._robot(),
             self._plan(),
             self._statistics(),
+            self._rotation_statistics(),
             self._accuracy_test(),
             self._parameters(),
             self._setup_identified(),
