@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -255,6 +256,7 @@ def _summary(result: Any, flagged: str, compliance_doc: Any, structure: Any) -> 
             f"; validation mean {st.validation_before.mean * 1e3:.4f} -> "
             f"{st.validation_after.mean * 1e3:.4f} mm"
         )
+    summary += _rotation_summary(result)
     summary += f"; {len(result.free_names)} of {len(result.parameters)} parameters free"
     summary += f"; {result.timing_s * 1e3:.1f} ms{flagged}; verdict {result.verdict.status}"
     for joint in (compliance_doc or {}).get("joints", []):
@@ -281,6 +283,23 @@ def _summary(result: Any, flagged: str, compliance_doc: Any, structure: Any) -> 
     if structure is not None:
         summary += "; residuals: " + "; ".join(structure.diagnosis)
     return summary
+
+
+def _rotation_summary(result: Any) -> str:
+    """The rotation errors of measured orientations (deg) for the summary line; "" without."""
+    rs = getattr(result, "rotation_statistics", None)
+    if rs is None:
+        return ""
+    text = (
+        f"; train rotation mean {math.degrees(rs.train_before.mean):.4f} -> "
+        f"{math.degrees(rs.train_after.mean):.4f} deg"
+    )
+    if rs.validation_before is not None and rs.validation_after is not None:
+        text += (
+            f"; validation rotation mean {math.degrees(rs.validation_before.mean):.4f} -> "
+            f"{math.degrees(rs.validation_after.mean):.4f} deg"
+        )
+    return text
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
