@@ -317,7 +317,12 @@ def test_orientations_determine_what_points_leave_open_at_the_flange():
     assert set(points) == {"theta5", "theta6", "alpha6"} and len(f_points.rotations) == 3
     assert f_points.message.startswith("tool0's orientation (about every axis)")
     assert "6-DoF probe" in f_points.recommendation
-    six, f_six = disclosure(SIGMA_RAD, markers=False)
-    assert six == ("theta6",) and len(f_six.rotations) == 1 and not f_six.translations
-    known, f_known = disclosure(SIGMA_RAD, markers=False, fixed=("marker.r*",))
+    six, f_six = disclosure(SIGMA_RAD, fixed=("marker.x", "marker.y", "marker.z"))
+    # the turn about the flange axis: θ6 or the probe's own rz (either one is held)
+    assert six in (("theta6",), ("marker.rz",)) and len(f_six.rotations) == 1
+    assert not f_six.translations
+    # the probe's pose on the flange known (held at the tool frame: the truth here)
+    known, f_known = disclosure(SIGMA_RAD, markers=False)
     assert known == () and f_known.determined
+    held, _ = disclosure(SIGMA_RAD, fixed=("marker.r*",))
+    assert held == ("d6",)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,7 +32,7 @@ from ..robot.model import RobotModel
 from .box import box_half_widths
 from .calibration_problem import CalibrationProblem, conform_measurements, read_only
 from .error_model import ErrorModel, ErrorModelOptions, build_error_model
-from .guess import initial_guesses, marker_array, marker_rotation_guess
+from .guess import initial_guesses, marker_array, marker_rotation_guess, marker_rotations_given
 from .identifiability import Identifiability, analyze
 from .orientation_rows import OrientationRows, orientation_rows, rows_jacobian
 from .residuals import ChainEvaluator
@@ -50,6 +51,7 @@ def build_problem(
     validation: MeasurementSet | None = None,
     marker_guess: ArrayLike | Mapping[str, Sequence[float]] | None = None,
     T_tracker_base_guess: ArrayLike | None = None,
+    marker_rotation_guess: Mapping[str, ArrayLike] | None = None,
 ) -> CalibrationProblem:
     """Validate the inputs and build the calibration problem.
 
@@ -62,6 +64,9 @@ def build_problem(
             estimated linearly when the markers are identified, else the tool frame origin.
         T_tracker_base_guess: (4,4) registration guess; default closed form (Kabsch) for
             tracker-frame points, identity for base-frame points.
+        marker_rotation_guess: {marker: 3×3 or roll-pitch-yaw (rad)} rotations of 6-DoF markers
+            in the tool frame, held there when not identified, else the start; default held at
+            identity, started at the closed-form guess (:func:`~.guess.marker_rotation_guess`).
 
     Raises:
         InvalidInput: wrong joint count or names, bad guesses, a DH model for a robot without a
@@ -73,17 +78,13 @@ def build_problem(
     ms = conform_measurements(model, measurements, "measurements")
     val = None if validation is None else _validation_set(model, validation, ms)
     warnings: list[str] = list(ms.warnings)
-    registration, T0, p0 = _starting_values(
-        model, ms, opts, marker_guess, T_tracker_base_guess, warnings
-    )
-    em = _error_model(model, opts, ms, T0, p0, registration)
-    warnings += em.warnings
+    guesses = (marker_guess, T_tracker_base_guess, marker_rotation_guess)
+    em = _started_error_model(model, opts, ms, guesses, warnings)
     P = em.n_parameters
     scales = np.array([p.scale for p in em.parameters])
     x0 = np.zeros(P)
     ev = ChainEvaluator.create(em.chain, ms.q, P)
-    rows, meas0, wgrid, wmeas, m_eff, factor = _measurement_rows(ms)
-    orient = orientation_rows(ms, factor)
+    rows, meas0, wgrid, wmeas, m_eff, orient = _measurement_rows(ms)
     info, ident, candidates = _select_parameters(
         model, ms, opts, em, ev, (rows, wmeas, orient), m_eff, warnings
     )
@@ -163,27 +164,60 @@ def _validation_rows(
     return ev_val, None if orient is None else orient.at(val)
 
 
+def _started_error_model(
+    model: RobotModel,
+    opts: ErrorModelOptions,
+    ms: MeasurementSet,
+    guesses: tuple[Any, ArrayLike | None, Mapping[str, ArrayLike] | None],
+    warnings: list[str],
+) -> ErrorModel:
+    """The error model at the starting values from the guesses ``(marker offsets,
+    registration, marker rotations)``; its warnings appended to ``warnings``."""
+    marker_guess, T_guess, rotation_guess = guesses
+    registration, T0, p0 = _starting_values(model, ms, opts, marker_guess, T_guess, warnings)
+    em = _error_model(model, opts, ms, (T0, p0, rotation_guess), registration, warnings)
+    warnings += em.warnings
+    return em
+
+
 def _error_model(
     model: RobotModel,
     opts: ErrorModelOptions,
     ms: MeasurementSet,
-    T0: Array,
-    p0: Array,
+    start: tuple[Array, Array, Mapping[str, ArrayLike] | None],
     registration: bool,
+    warnings: list[str],
 ) -> ErrorModel:
-    """The error model at the starting values; markers with measured orientations get their
-    rotation parameters, started at the closed-form guess."""
+    """The error model at the starting values ``(T0, marker offsets, given marker rotations)``.
+    Markers with measured orientations get rotation parameters: a held rotation (``markers``
+    false or all three fixed) stays at the given value (default identity), a free one starts
+    at the given value or else at the closed-form guess."""
+    T0, p0, given = start
     oriented = tuple(int(j) for j in np.flatnonzero(ms.oriented.any(axis=0)))
-    return build_error_model(
-        model,
-        opts,
-        markers=ms.markers,
-        marker_p0=p0,
-        T_tracker_base0=T0,
-        registration=registration,
-        oriented=oriented,
-        marker_R0=marker_rotation_guess(model, ms, T0, oriented) if oriented else None,
-    )
+    R_given = marker_rotations_given(given, ms.markers, oriented)
+
+    def build(R0: Array | None) -> ErrorModel:
+        return build_error_model(
+            model, opts, markers=ms.markers, marker_p0=p0, T_tracker_base0=T0,
+            registration=registration, oriented=oriented, marker_R0=R0,
+        )  # fmt: skip
+
+    if not oriented:
+        return build(None)
+    em = build(marker_rotation_guess(model, ms, T0, oriented))
+    ri = em.chain.marker_rot_index
+    held = [not opts.markers or bool(np.all(em.fixed[ri[jo]])) for jo in range(len(oriented))]
+    R0 = np.array(em.chain.marker_R0)
+    for jo, jm in enumerate(oriented):
+        if ms.markers[jm] in R_given:
+            R0[jo] = R_given[ms.markers[jm]]
+        elif held[jo]:
+            R0[jo] = np.eye(3)
+            warnings.append(
+                f"marker {ms.markers[jm]!r}: rotation held at the tool frame's orientation "
+                "(no marker rotation given)"
+            )
+    return build(R0) if not np.array_equal(R0, em.chain.marker_R0) else em
 
 
 def _validation_set(
@@ -238,13 +272,13 @@ def _registration_guess(T_tracker_base_guess: ArrayLike | None) -> Array | None:
 
 def _measurement_rows(
     ms: MeasurementSet,
-) -> tuple[NDArray[np.int64], Array, Array, Array, int, float]:
-    """The residual layout and weights of the measured points.
+) -> tuple[NDArray[np.int64], Array, Array, Array, int, OrientationRows | None]:
+    """The residual layout and weights of the measured points (and orientations).
 
     Returns ``(rows (R_meas,) flat index into (m*k*3), measured (m, k, 3) m with 0 where
     unseen, weight per coordinate (m, k, 3) with 0 where unseen, weights of the rows (R_meas,),
-    number of poses with at least one seen marker, the factor f of the weights f/σ)``; weights
-    ∝ 1/σ with RMS 1 (module docstring), ones without σ (f = 1).
+    number of poses with at least one seen marker, the orientation rows or None)``; weights
+    f/σ with RMS 1 (module docstring), ones without σ (f = 1); rotation rows f/σ_rot.
     """
     seen = ms.seen
     m, k = seen.shape
@@ -261,7 +295,7 @@ def _measurement_rows(
     wgrid = np.where(seen[..., None], wpt[..., None], 0.0) * np.ones((1, 1, 3))
     wmeas = wgrid.reshape(-1)[rows]
     m_eff = int(seen.any(axis=1).sum())
-    return rows, meas0, wgrid, wmeas, m_eff, factor
+    return rows, meas0, wgrid, wmeas, m_eff, orientation_rows(ms, factor)
 
 
 def _select_parameters(

@@ -23,8 +23,8 @@ come in four groups (in this order in ``x``: geometry, registration, markers):
 ``marker`` (offsets of each marker in the tool frame)
     ``<marker>.x, .y, .z``: ``p_tool_marker = p0 + δ``, p0 the given or estimated guess.
     A marker whose orientation is measured (6-DoF) adds ``<marker>.rx, .ry, .rz``, a rotation
-    vector r in the tool frame: ``R_tool_marker = exp([r]×) · R0``, R0 the estimated guess.
-    ``markers=False`` holds the offsets only; the rotations are identified unless fixed.
+    vector r in the tool frame: ``R_tool_marker = exp([r]×) · R0``, R0 the given rotation or
+    the estimated guess. ``markers=False`` holds offsets and rotations at the given values.
 
 Internally the model is a *chain* of ``n + 1`` slots with the joint motions between them::
 
@@ -414,8 +414,8 @@ def _marker_parameters(
     marker_R0: Array | None,
 ) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64]]:
     """Declare the marker parameters: ``(p0 (k, 3), offset indices (k, 3), R0 (o, 3, 3),
-    rotation indices (o, 3))``; offsets only with ``options.markers``, rotations for every
-    oriented marker (-1: held)."""
+    rotation indices (o, 3))``; offsets and the rotations of the oriented markers only with
+    ``options.markers`` (-1: held)."""
     k = len(markers)
     p0 = np.array(marker_p0, dtype=float).reshape(k, 3)
     mindex = np.full((k, 3), -1, dtype=np.int64)
@@ -425,12 +425,10 @@ def _marker_parameters(
                 mindex[jm, a] = params.new(f"{name}.{'xyz'[a]}", "marker", "m", p0[jm, a])
     o = len(oriented)
     R0 = np.tile(np.eye(3), (o, 1, 1)) if marker_R0 is None else np.array(marker_R0, float)
-    rindex = np.array(
-        [
-            [params.new(f"{markers[jm]}.r{c}", "marker", "rad", 0.0) for c in "xyz"]
-            for jm in oriented
-        ],
-        dtype=np.int64,
-    ).reshape(o, 3)
+    rindex = np.full((o, 3), -1, dtype=np.int64)
+    if options.markers:
+        for jo, jm in enumerate(oriented):
+            for a, c in enumerate("xyz"):
+                rindex[jo, a] = params.new(f"{markers[jm]}.r{c}", "marker", "rad", 0.0)
 
     return p0, mindex, R0, rindex

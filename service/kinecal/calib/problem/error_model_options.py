@@ -30,7 +30,9 @@ class ErrorModelOptions:
         kind: ``"dh"`` (DH robots only) or ``"joint-placement"`` (any robot).
         registration: identify ``T_tracker_base`` (6 params); None = iff the measurements are in
             the tracker frame.
-        markers: identify the marker offsets (3 per marker); False = hold them at the guess.
+        markers: identify the marker offsets (3 per marker) and the rotations of markers with
+            measured orientations (3 each); False = hold them at the given values (default
+            the tool frame's origin and orientation).
         fixed: parameter names, group names (``dh``, ``joint``, ``registration``, ``marker``) or
             glob patterns (``"theta*"``, ``"joint_1.*"``) held at nominal.
         selection: ``"identifiable"`` (free = the subset chosen by QR with column pivoting) or

@@ -149,3 +149,36 @@ def marker_rotation_guess(
         D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt))) or 1.0])
         out[jo] = U @ D @ Vt
     return out
+
+
+def marker_rotations_given(
+    given: Mapping[str, Any] | None, markers: Sequence[str], oriented: Sequence[int]
+) -> dict[str, Array]:
+    """{marker: (3, 3) rotation} from user-given marker rotations (3×3 matrices or
+    roll-pitch-yaw in rad, URDF convention); only markers with measured orientations."""
+    from ..data.orientation import check_rotations, rpy_matrices
+
+    if not given:
+        return {}
+    if not isinstance(given, Mapping):
+        raise InvalidInput("marker rotations must be {marker: rotation}", loc=["marker_rotations"])
+    names = {markers[j] for j in oriented}
+    unknown = sorted(set(given) - names)
+    if unknown:
+        raise InvalidInput(
+            f"marker rotations for {unknown}: not markers with measured orientations "
+            f"({sorted(names)})",
+            loc=["marker_rotations", unknown[0]],
+        )
+    out: dict[str, Array] = {}
+    for name, value in given.items():
+        R = np.array(value, dtype=float)
+        if R.shape == (3,):
+            R = rpy_matrices(R)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+            raise InvalidInput(
+                f"rotation of marker {name!r} must be roll, pitch, yaw or a 3×3 matrix",
+                loc=["marker_rotations", name],
+            )
+        out[name] = check_rotations(R, lambda _i, n=name: ["marker_rotations", n])
+    return out
