@@ -3761,8 +3761,9 @@ components:
         markers:
           type: boolean
           title: Markers
-          description: 'Identify the marker offsets. false: hold them at marker_offsets (default the tool
-            frame origin), e.g. a reflector on the flange at a known place.'
+          description: 'Identify the marker offsets (and the rotations of 6-DoF markers). false: hold
+            them at marker_offsets (default the tool frame origin) and marker_rotations_deg, e.g. a reflector
+            on the flange at a known place.'
           default: true
         marker_offsets:
           anyOf:
@@ -3789,6 +3790,23 @@ components:
           - type: 'null'
           title: Length Unit
           description: Unit of marker_offsets (required with them).
+        marker_rotations_deg:
+          anyOf:
+          - additionalProperties:
+              items:
+                type: number
+              type: array
+              maxItems: 3
+              minItems: 3
+            propertyNames:
+              maxLength: 200
+              minLength: 1
+            type: object
+          - type: 'null'
+          title: Marker Rotations Deg
+          description: 'Rotations of the frames of 6-DoF markers (measured orientations) in the tool frame
+            by marker name, roll-pitch-yaw in deg (URDF convention): the held values (markers false; default
+            the tool frame''s orientation) or the starting guesses (markers true).'
         registration:
           anyOf:
           - type: boolean
@@ -4325,7 +4343,8 @@ components:
             type: object
           - type: 'null'
           title: Error Model Options
-          description: 'Error model options as applied (marker_offsets in m), or null: defaults.'
+          description: 'Error model options as applied (marker_offsets in m, marker_rotations_rpy_rad
+            in rad), or null: defaults.'
         verdict_options:
           anyOf:
           - additionalProperties: true

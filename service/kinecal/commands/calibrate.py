@@ -126,6 +126,20 @@ def _error_model(args: argparse.Namespace, model: RobotModel, markers: tuple[str
     return em, named
 
 
+def _marker_rotations(items: list[str]) -> dict[str, tuple[float, float, float]] | None:
+    """``--marker-rotation NAME=ROLL,PITCH,YAW`` (deg) as {name: rpy} in rad."""
+    named: dict[str, tuple[float, float, float]] = {}
+    for item in items:
+        name, sep, rpy = item.partition("=")
+        if not sep or not name:
+            raise InvalidInput(
+                f"--marker-rotation must be NAME=ROLL,PITCH,YAW (deg), got {item!r}",
+                loc=["marker-rotation"],
+            )
+        named[name] = flags.triple(rpy, "marker-rotation", math.pi / 180.0)
+    return named or None
+
+
 def _verdict_options(args: argparse.Namespace) -> VerdictOptions | None:
     length = flags.length(args, args.max_length_correction, "max-length-correction")
     angle = flags.angle(args, args.max_angle_correction, "max-angle-correction")
@@ -322,7 +336,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     val = load_measurements(args.validation, model, **units) if args.validation else None
     em, guess = _error_model(args, model, tuple(train.markers))
     kind = em.kind
-    problem: Any = build_problem(model, train, error_model=em, validation=val, marker_guess=guess)
+    problem: Any = build_problem(
+        model, train, error_model=em, validation=val, marker_guess=guess,
+        marker_rotation_guess=_marker_rotations(args.marker_rotation),
+    )  # fmt: skip
     compliance = _calibrate_compliance(args, model, problem.measurements.q)
     if compliance is not None:
         problem = with_compliance(problem, compliance)

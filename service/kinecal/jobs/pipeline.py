@@ -117,7 +117,14 @@ def error_model_of(spec: JobSpec) -> tuple[Any, dict[str, Any] | None]:
     data = dict(spec.error_model_options or {})
     offsets = data.pop("marker_offsets", None)
     data.pop("length_unit", None)  # the offsets are stored in m
+    data.pop("marker_rotations_rpy_rad", None)  # marker_rotations_of
     return ErrorModelOptions.from_json(data, kind=spec.error_model), offsets
+
+
+def marker_rotations_of(spec: JobSpec) -> dict[str, Any] | None:
+    """The job's given rotations of 6-DoF marker frames ({name: rpy}, rad) or None."""
+    rotations = (spec.error_model_options or {}).get("marker_rotations_rpy_rad")
+    return dict(rotations) if rotations else None
 
 
 def build(session: Session, spec: JobSpec, *, robots_dir: Path | None = None) -> Any:
@@ -136,8 +143,9 @@ def build(session: Session, spec: JobSpec, *, robots_dir: Path | None = None) ->
     )
     options, offsets = error_model_of(spec)
     problem = build_problem(
-        model, measurements, error_model=options, validation=validation, marker_guess=offsets
-    )
+        model, measurements, error_model=options, validation=validation, marker_guess=offsets,
+        marker_rotation_guess=marker_rotations_of(spec),
+    )  # fmt: skip
     if spec.compliance is None:  # jobs stored before compliance had a default: geometry only
         return problem
     options = resolve_compliance(model, problem.measurements.q, spec.compliance)

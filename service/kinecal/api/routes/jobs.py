@@ -11,6 +11,7 @@ runner by id. Routes never run a job.
 from __future__ import annotations
 
 import logging
+import math
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
@@ -63,7 +64,7 @@ def _error_model_options(body: JobCreate, kind: str) -> dict[str, Any] | None:
     em = body.error_model_options
     if em is None:
         return None
-    data = em.model_dump(exclude={"marker_offsets", "length_unit"})
+    data = em.model_dump(exclude={"marker_offsets", "length_unit", "marker_rotations_deg"})
     with located("body"):
         ErrorModelOptions.from_json(data, kind=kind)  # the core's checks
     if em.marker_offsets:
@@ -72,6 +73,11 @@ def _error_model_options(body: JobCreate, kind: str) -> dict[str, Any] | None:
             name: [float(v) * scale for v in xyz] for name, xyz in em.marker_offsets.items()
         }
         data["length_unit"] = "m"
+    if em.marker_rotations_deg:
+        data["marker_rotations_rpy_rad"] = {
+            name: [math.radians(float(v)) for v in rpy]
+            for name, rpy in em.marker_rotations_deg.items()
+        }
     return data
 
 

@@ -62,8 +62,9 @@ class ErrorModelOptionsCreate(StrictModel):
 
     markers: bool = Field(
         default=True,
-        description="Identify the marker offsets. false: hold them at marker_offsets (default"
-        " the tool frame origin), e.g. a reflector on the flange at a known place.",
+        description="Identify the marker offsets (and the rotations of 6-DoF markers). false:"
+        " hold them at marker_offsets (default the tool frame origin) and"
+        " marker_rotations_deg, e.g. a reflector on the flange at a known place.",
     )
     marker_offsets: dict[Name, Point3] | None = Field(
         default=None,
@@ -72,6 +73,13 @@ class ErrorModelOptionsCreate(StrictModel):
     )
     length_unit: LengthUnit | None = Field(
         default=None, description="Unit of marker_offsets (required with them)."
+    )
+    marker_rotations_deg: dict[Name, Point3] | None = Field(
+        default=None,
+        description="Rotations of the frames of 6-DoF markers (measured orientations) in the"
+        " tool frame by marker name, roll-pitch-yaw in deg (URDF convention): the held values"
+        " (markers false; default the tool frame's orientation) or the starting guesses"
+        " (markers true).",
     )
     registration: bool | None = Field(
         default=None,
@@ -242,7 +250,8 @@ class JobPublic(BaseModel):
     )
     error_model_options: dict[str, Any] | None = Field(
         default=None,
-        description="Error model options as applied (marker_offsets in m), or null: defaults.",
+        description="Error model options as applied (marker_offsets in m,"
+        " marker_rotations_rpy_rad in rad), or null: defaults.",
     )
     verdict_options: dict[str, Any] | None = Field(
         default=None, description="The verdict's bounds (mm, deg), or null: the defaults."
