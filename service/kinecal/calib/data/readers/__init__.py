@@ -14,6 +14,11 @@ Inputs:
 * :func:`import_measurements`, the one entry point of the CLI's ``kinecal import`` and the REST
   form upload (:mod:`.imports`).
 
+6-DoF readings (the orientation of each marker's frame: a unit quaternion or roll-pitch-yaw
+angles, with a rotation σ in degrees) come in the kinecal CSV's orientation columns
+(:mod:`.csv_orientations`) and the JSON records' ``orientations`` (:mod:`.record_orientations`);
+:mod:`.orientations` holds what they share.
+
 Shared by all: :mod:`.text` (decoding, line ends ``\\r\\n`` / ``\\n`` / ``\\r``, comments, quoted
 cells, delimiters) and :mod:`.numbers` (cells to numbers).
 

@@ -2,6 +2,8 @@
 
     pose_id,joint_1,...,joint_n,x,y,z,sigma_mm              # one marker
     pose_id,joint_1,...,joint_n,A_x,A_y,A_z,B_x,B_y,B_z     # markers "A" and "B"
+    pose_id,joint_1,...,joint_n,x,y,z,sigma_mm,qw,qx,qy,qz,sigma_rot_deg       # 6-DoF
+    pose_id,joint_1,...,A_x,A_y,A_z,sigma_mm,A_roll_deg,A_pitch_deg,A_yaw_deg,A_sigma_rot_deg
 
 * one column per robot joint, named as the robot's joints (any order, all required);
 * ``x, y, z`` for a single marker (named ``"marker"``) or ``<marker>_x, <marker>_y, <marker>_z``
@@ -12,6 +14,21 @@
   exactly zero (what trackers write when the beam is lost) → NaN, with a warning (the rule of
   :mod:`.numbers`);
 * blank lines and lines starting with ``#`` are ignored; line ends ``\\r\\n``, ``\\n`` or ``\\r``.
+
+6-DoF readings (a tracker probe, motion capture) add the orientation of the marker's own frame
+in the measurement frame (:mod:`.csv_orientations`), per marker either
+
+* a unit quaternion ``qw, qx, qy, qz`` (``<marker>_qw, ...`` for several markers; a norm off 1
+  by more than 1e-3 is an error, closer ones are normalised), or
+* roll-pitch-yaw angles with the unit in the name, URDF convention
+  ``R = Rz(yaw) · Ry(pitch) · Rx(roll)``: ``roll_deg, pitch_deg, yaw_deg`` or ``roll_rad,
+  pitch_rad, yaw_rad`` (``<marker>_roll_deg, ...``);
+
+all components of a marker or none, not both forms for one marker. Its σ: ``sigma_rot_deg``
+(per-axis σ of every orientation of the row, always degrees) or ``<marker>_sigma_rot_deg``;
+orientation columns need ``sigma_mm`` and ``sigma_rot_deg`` (both σ's weigh rotation against
+position). A row with all orientation cells of a marker empty has no orientation for it (its
+σ cell may then be empty too); some empty is an error; an orientation needs the marker's point.
 
 Errors name the line and column: ``loc = ["line", <1-based line>, <column name>]``. Checks of the
 header are linear in its number of columns.
@@ -29,7 +46,8 @@ import numpy as np
 from ...errors import InvalidInput
 from ...units import angle_scale, length_scale
 from ..measurements import DEFAULT_MARKER, FRAMES, MeasurementSet
-from .numbers import NO_VALUE, NumberError, marker_reading, parse_number, short
+from .csv_orientations import OrientationHeader, OrientationLayout, OrientationRows, cell_number
+from .numbers import NO_VALUE, marker_reading, short
 from .text import MAX_BYTES, content_lines, decode, split_cells
 
 _SIGMA_COLUMN = re.compile(r"^(.+)_sigma_mm$")
@@ -58,6 +76,7 @@ class _Layout:
     pose: int | None
     markers: tuple[_Marker, ...]
     any_sigma: bool
+    orientation: OrientationLayout | None
 
 
 def read_kinecal_csv(
@@ -83,12 +102,8 @@ def read_kinecal_csv(
         UnitError: a unit missing or unknown. InvalidInput: malformed content; the error's
         ``loc`` is ``["line", <1-based line number>, <column name>]``.
     """
-    ascale = angle_scale(angle_unit, loc=["angle_unit"])
-    lscale = length_scale(length_unit, loc=["length_unit"])
     names = tuple(joint_names)
-    kinds = tuple(joint_kinds) if joint_kinds is not None else ("revolute",) * len(names)
-    if len(kinds) != len(names):
-        raise InvalidInput("one joint kind per joint name is required", loc=["joint_kinds"])
+    scales, lscale = _scales(names, joint_kinds, angle_unit, length_unit)
     if frame not in FRAMES:
         raise InvalidInput(f"frame must be one of {list(FRAMES)}, got {frame!r}", loc=["frame"])
     rows = _rows(decode(text, source="measurements", loc=[], max_bytes=max_bytes))
@@ -98,13 +113,13 @@ def read_kinecal_csv(
     data = rows[1:]
     if not data:
         raise InvalidInput("the CSV has a header but no data rows", loc=["line", layout.line])
-    scales = np.array([lscale if kind == "prismatic" else ascale for kind in kinds])
     m, k = len(data), len(layout.markers)
     q = np.empty((m, len(names)))
     pts = np.empty((m, k, 3))
     sig = np.full((m, k), np.nan)
     ids: list[str] = []
     lost: list[str] = []
+    rotations = None if layout.orientation is None else OrientationRows(layout.orientation, m)
     for i, (line, row) in enumerate(data):
         if len(row) != layout.width:
             raise InvalidInput(
@@ -129,6 +144,9 @@ def read_kinecal_csv(
         if layout.any_sigma:
             for jm, mk in enumerate(layout.markers):
                 sig[i, jm] = _sigma(line, mk, row) * 1e-3
+        if rotations is not None:
+            rotations.read(i, line, row, [not np.isnan(p[0]) for p in pts[i]])
+    quat, sig_rot = (None, None) if rotations is None else rotations.result()
     return MeasurementSet.create(
         names,
         q,
@@ -138,7 +156,24 @@ def read_kinecal_csv(
         sigma=sig if layout.any_sigma else None,
         pose_ids=_unique_ids(ids, data),
         warnings=_lost_warning(lost),
+        orientations=quat,
+        sigma_rotation=sig_rot,
     )
+
+
+def _scales(
+    names: tuple[str, ...],
+    joint_kinds: Sequence[str] | None,
+    angle_unit: str | None,
+    length_unit: str | None,
+) -> tuple[np.ndarray, float]:
+    """SI per unit of each joint column, and metres per unit of the points."""
+    ascale = angle_scale(angle_unit, loc=["angle_unit"])
+    lscale = length_scale(length_unit, loc=["length_unit"])
+    kinds = tuple(joint_kinds) if joint_kinds is not None else ("revolute",) * len(names)
+    if len(kinds) != len(names):
+        raise InvalidInput("one joint kind per joint name is required", loc=["joint_kinds"])
+    return np.array([lscale if kind == "prismatic" else ascale for kind in kinds]), lscale
 
 
 def _rows(text: str) -> list[Row]:
@@ -179,7 +214,8 @@ def _layout(header_row: Row, names: tuple[str, ...]) -> _Layout:
                 raise InvalidInput(
                     f"column {a!r} missing (x, y, z come together)", loc=["line", hline, a]
                 )
-    axes, sigmas = _marker_columns(header, hline, names, single)
+    turns = OrientationHeader(hline)
+    axes, sigmas = _marker_columns(header, hline, names, single, turns)
     if not axes and not single:
         raise InvalidInput("no point columns (x, y, z or <marker>_x, ...)", loc=["line", hline])
     if single and axes:
@@ -213,21 +249,28 @@ def _layout(header_row: Row, names: tuple[str, ...]) -> _Layout:
         )
         for mname, found in axes.items()
     )
+    any_sigma = row_sigma is not None or bool(sigmas)
     return _Layout(
         line=hline,
         width=len(header),
         joints=tuple(col[n] for n in names),
         pose=col.get("pose_id"),
         markers=markers,
-        any_sigma=row_sigma is not None or bool(sigmas),
+        any_sigma=any_sigma,
+        orientation=turns.layout(tuple(axes), single, any_sigma),
     )
 
 
 def _marker_columns(
-    header: Sequence[str], hline: int, names: tuple[str, ...], single: bool
+    header: Sequence[str],
+    hline: int,
+    names: tuple[str, ...],
+    single: bool,
+    turns: OrientationHeader,
 ) -> tuple[dict[str, dict[str, int]], dict[str, int]]:
-    """``<marker>_x/_y/_z`` and ``<marker>_sigma_mm`` columns by marker; any other column that
-    is not a joint, ``pose_id``, ``sigma_mm`` (or ``x, y, z``) is an error."""
+    """``<marker>_x/_y/_z`` and ``<marker>_sigma_mm`` columns by marker (orientation columns
+    go to ``turns``); any other column that is not a joint, ``pose_id``, ``sigma_mm`` (or
+    ``x, y, z``) is an error."""
     known = set(names) | {"sigma_mm", "pose_id"} | ({"x", "y", "z"} if single else set())
     axes: dict[str, dict[str, int]] = {}
     sigmas: dict[str, int] = {}
@@ -242,21 +285,18 @@ def _marker_columns(
         if mm:
             axes.setdefault(mm.group(1), {})[mm.group(2)] = j
             continue
+        if turns.take(j, c):
+            continue
         raise InvalidInput(
             f"unknown column {short(c)!r}; expected joint names {list(names)}, x/y/z or "
-            "<marker>_x/_y/_z, pose_id, sigma_mm, <marker>_sigma_mm",
+            "<marker>_x/_y/_z, pose_id, sigma_mm, <marker>_sigma_mm, orientation columns "
+            "(qw/qx/qy/qz, roll_deg/pitch_deg/yaw_deg or _rad, sigma_rot_deg)",
             loc=["line", hline, short(c)],
         )
     return axes, sigmas
 
 
-def _number(line: int, column: str, cell: str) -> float | None:
-    try:
-        return parse_number(cell)
-    except NumberError as exc:
-        raise InvalidInput(
-            f"line {line}, column {column!r}: {exc.describe()}", loc=["line", line, column]
-        ) from None
+_number = cell_number
 
 
 def _joint_value(line: int, column: str, cell: str) -> float:

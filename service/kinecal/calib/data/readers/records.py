@@ -5,6 +5,10 @@
      "poses": [{"id": "p1", "q": [0, 10, ...], "points": [[412.5, -80.25, -300.1]],
                 "sigma_mm": 0.01}, ...]}
 
+6-DoF readings add per pose ``"orientations": [{"quaternion": [w, x, y, z]}, ...]`` (one per
+marker; or ``{"rpy_deg": [roll, pitch, yaw]}`` / ``{"rpy_rad": [...]}``, URDF convention; null
+for none) and ``"sigma_rot_deg"`` (the rotation σ, degrees): see :mod:`.record_orientations`.
+
 Units are required and never guessed; ``null`` for a point is a marker not seen, and a point of
 three exact zeros is a lost beam as in the text formats (the rule of :mod:`.numbers`); ``sigma_mm``
 is given for every pose or for none. Errors name the place in the document:
@@ -22,9 +26,10 @@ from ...errors import CalibError, InvalidInput
 from ...units import angle_scale, length_scale
 from ..measurements import DEFAULT_MARKER, MeasurementSet
 from .numbers import NumberError, json_number, marker_reading
+from .record_orientations import record_orientations
 
 _FIELDS = ("angle_unit", "length_unit", "frame", "markers", "joint_names", "poses")
-_POSE_FIELDS = ("id", "q", "points", "sigma_mm")
+_POSE_FIELDS = ("id", "q", "points", "sigma_mm", "orientations", "sigma_rot_deg")
 
 
 def read_records(
@@ -91,6 +96,7 @@ def read_records(
     sigma = None
     if all(has_sigma):
         sigma = np.array([[_sigma_mm(p, i) * 1e-3] * k for i, p in enumerate(poses)])
+    quat, sigma_rot = record_orientations(poses, markers, ~np.isnan(points[:, :, 0]))
     try:
         return MeasurementSet.create(
             robot_names,
@@ -101,6 +107,8 @@ def read_records(
             sigma=sigma,
             pose_ids=[_pose_id(p, i) for i, p in enumerate(poses)],
             warnings=_lost_warning(lost),
+            orientations=quat,
+            sigma_rotation=sigma_rot,
         )
     except CalibError as exc:
         raise _document_loc(exc, markers, names) from None
@@ -231,23 +239,34 @@ def _lost_warning(lost: Sequence[str]) -> list[str]:
     ]
 
 
+#: the set's fields (in its locations) and the document's pose fields
+_SET_FIELDS = {
+    "q": "q",
+    "points": "points",
+    "sigma": "sigma_mm",
+    "pose_ids": "id",
+    "orientations": "orientations",
+    "sigma_rotation": "sigma_rot_deg",
+}
+
+
 def _document_loc(exc: CalibError, markers: list[str], names: list[str]) -> CalibError:
     """Map the set's locations (``["q", i, joint]``, ``["points", i, marker, axis]``,
-    ``["sigma", i, marker]``, ``["pose_ids", i]``) to the document's (``["poses", i, "q", j]``,
-    ...)."""
+    ``["sigma", i, marker]``, ``["pose_ids", i]``, ``["orientations", i, marker]``, ...) to the
+    document's (``["poses", i, "q", j]``, ...)."""
     items = []
     for item in exc.errors or ({"loc": [], "msg": exc.message},):
         loc = list(item.get("loc", []))
         head = loc[0] if loc else None
-        if head in ("q", "points", "sigma", "pose_ids") and len(loc) >= 2:
+        if head in _SET_FIELDS and len(loc) >= 2:
             rest = loc[2:]
             if head == "q" and rest and rest[0] in names:
                 rest = [names.index(rest[0])]
-            if head == "points" and rest and rest[0] in markers:
+            if head in ("points", "orientations") and rest and rest[0] in markers:
                 rest = [markers.index(rest[0]), *rest[1:]]
-            if head in ("sigma", "pose_ids"):
+            if head in ("sigma", "pose_ids", "sigma_rotation"):
                 rest = []
-            field = {"q": "q", "points": "points", "sigma": "sigma_mm", "pose_ids": "id"}[head]
+            field = _SET_FIELDS[head]
             new = ["poses", loc[1], field, *rest]
         elif head == "points":
             new = ["poses"]
