@@ -971,6 +971,12 @@ paths:
         (`points`: SpatialAnalyzer ASCII or a column-mapped point file) joined with the
         controller's `joint_log`, units and frame as form fields. Immutable; the id is random, and
         the same set uploaded again by the same tenant returns the same id (200).
+
+        6-DoF readings (a tracker probe, motion capture) add each marker frame's orientation: in
+        the CSV the columns `qw,qx,qy,qz` (unit quaternion) or `roll_deg,pitch_deg,yaw_deg`
+        (`_rad`; URDF convention Rz·Ry·Rx), prefixed `<marker>_` with several markers, and the
+        rotation σ `sigma_rot_deg` (degrees; `sigma_mm` is then required too); in JSON a pose's
+        `orientations` and `sigma_rot_deg`. The summary's `n_orientations` counts them.
       operationId: create_measurement
       security:
       - bearerAuth: []
@@ -4407,6 +4413,19 @@ components:
         n_markers:
           type: integer
           title: N Markers
+        n_orientations:
+          type: integer
+          title: N Orientations
+          description: Measured orientations (pose × marker pairs of 6-DoF readings); 0 for a set of points.
+          default: 0
+        sigma_rotation_unit:
+          anyOf:
+          - type: string
+            const: rad
+          - type: 'null'
+          title: Sigma Rotation Unit
+          description: 'Unit of `data.sigma_rotation`, the per-axis σ of the orientations (`data.orientations`:
+            unit quaternions [w, x, y, z], null = none): rad; null without orientations.'
         frame:
           type: string
           enum:
@@ -6080,11 +6099,74 @@ components:
           default: null
           description: Per-axis standard deviation of this pose's points, mm.
           title: Sigma Mm
+        orientations:
+          anyOf:
+          - items:
+              anyOf:
+              - $ref: '#/components/schemas/OrientationCreate'
+              - type: 'null'
+            minItems: 1
+            type: array
+          - type: 'null'
+          default: null
+          description: '6-DoF readings: one orientation per marker (as `points`; null = none, and only
+            where the point is given). Orientations need `sigma_mm` on every pose and `sigma_rot_deg`
+            on this one.'
+          title: Orientations
+        sigma_rot_deg:
+          anyOf:
+          - exclusiveMinimum: 0
+            type: number
+          - type: 'null'
+          default: null
+          description: Per-axis standard deviation of this pose's orientations, degrees.
+          title: Sigma Rot Deg
       required:
       - id
       - q
       - points
       title: MeasurementPoseCreate
+      type: object
+    OrientationCreate:
+      additionalProperties: false
+      description: |-
+        A measured orientation of a marker's own frame in `frame` (6-DoF reading: a tracker
+        probe, a motion-capture rigid body): exactly one of the three fields.
+      properties:
+        quaternion:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 4
+            minItems: 4
+            type: array
+          - type: 'null'
+          default: null
+          description: Unit quaternion [w, x, y, z] (norm within 1e-3 of 1; normalised).
+          title: Quaternion
+        rpy_deg:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - type: 'null'
+          default: null
+          description: '[roll, pitch, yaw], degrees, URDF convention R = Rz(yaw)·Ry(pitch)·Rx(roll).'
+          title: Rpy Deg
+        rpy_rad:
+          anyOf:
+          - items:
+              type: number
+            maxItems: 3
+            minItems: 3
+            type: array
+          - type: 'null'
+          default: null
+          description: '[roll, pitch, yaw], rad, URDF convention R = Rz(yaw)·Ry(pitch)·Rx(roll).'
+          title: Rpy Rad
+      title: OrientationCreate
       type: object
     MeasurementCreate:
       additionalProperties: false

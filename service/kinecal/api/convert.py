@@ -138,6 +138,8 @@ def measurement_public(row: MeasurementRow, *, with_data: bool = False) -> Measu
         sha256=row.sha256,
         n_poses=row.n_poses,
         n_markers=row.n_markers,
+        n_orientations=_orientation_count(data.get("orientations")),
+        sigma_rotation_unit="rad" if data.get("sigma_rotation") is not None else None,
         frame=row.frame,  # type: ignore[arg-type]
         markers=list(data.get("markers") or []),
         joint_names=list(data.get("joint_names") or []),
@@ -145,6 +147,14 @@ def measurement_public(row: MeasurementRow, *, with_data: bool = False) -> Measu
         created_at=row.created_at,
         data=data if with_data else None,
     )
+
+
+def _orientation_count(orientations: Any) -> int:
+    """Measured orientations of a stored set (``to_dict``: per pose a quaternion or None per
+    marker)."""
+    if not isinstance(orientations, list):
+        return 0
+    return sum(q is not None for pose in orientations for q in pose)
 
 
 def job_links(job_id: str) -> dict[str, str]:

@@ -325,7 +325,13 @@ async def create_measurement(
     (units and frame as query parameters), or `multipart/form-data`: a tracker export
     (`points`: SpatialAnalyzer ASCII or a column-mapped point file) joined with the
     controller's `joint_log`, units and frame as form fields. Immutable; the id is random, and
-    the same set uploaded again by the same tenant returns the same id (200)."""
+    the same set uploaded again by the same tenant returns the same id (200).
+
+    6-DoF readings (a tracker probe, motion capture) add each marker frame's orientation: in
+    the CSV the columns `qw,qx,qy,qz` (unit quaternion) or `roll_deg,pitch_deg,yaw_deg`
+    (`_rad`; URDF convention Rz·Ry·Rx), prefixed `<marker>_` with several markers, and the
+    rotation σ `sigma_rot_deg` (degrees; `sigma_mm` is then required too); in JSON a pose's
+    `orientations` and `sigma_rot_deg`. The summary's `n_orientations` counts them."""
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     raw = await request.body()
     form: dict[str, Any] | None = None

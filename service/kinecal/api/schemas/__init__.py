@@ -48,7 +48,12 @@ from .jobs import (
     ResidualModelKind,
     VerdictCreate,
 )
-from .measurements import MeasurementCreate, MeasurementPoseCreate, MeasurementPublic
+from .measurements import (
+    MeasurementCreate,
+    MeasurementPoseCreate,
+    MeasurementPublic,
+    OrientationCreate,
+)
 from .plans import (
     JobError,
     OptionalPoint,
@@ -156,6 +161,7 @@ __all__ = [
     "NamedReasonPublic",
     "NoisePublic",
     "OptionalPoint",
+    "OrientationCreate",
     "OutlierPublic",
     "ParameterDriftPublic",
     "ParameterPublic",
