@@ -2,7 +2,9 @@
 tests and benches.
 
 Every length and angle on the command line is in ``--length-unit`` / ``--angle-unit``, the units
-of the CSVs written; none is guessed.
+of the CSVs written; none is guessed. With ``--orientation-sigma`` every marker also reports the
+orientation of its frame (a 6-DoF probe): the CSVs get the quaternion columns ``qw, qx, qy, qz``
+and ``sigma_rot_deg`` (always degrees, as ``sigma_mm`` is always mm).
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="X,Y,Z",
         help="marker in the tool frame (repeatable; default one at the tool origin)",
     )
+    _add_orientation_flags(s)
     s.add_argument(
         "--tracker",
         metavar="X,Y,Z,RZ",
@@ -96,6 +99,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     flags.add_output(s, "--validation-out", help="held-out CSV")
     flags.add_output(s, "--truth-out", help="the perturbed truth as JSON")
     s.set_defaults(handler=cmd_simulate)
+
+
+def _add_orientation_flags(s: argparse.ArgumentParser) -> None:
+    """``--orientation-sigma`` and ``--marker-rotation`` (6-DoF readings)."""
+    s.add_argument(
+        "--orientation-sigma",
+        type=float,
+        metavar="S",
+        help="6-DoF readings: every marker also reports its frame's orientation, with per-axis "
+        "noise σ S in --angle-unit (written as qw,qx,qy,qz and sigma_rot_deg; default: points "
+        "only)",
+    )
+    s.add_argument(
+        "--marker-rotation",
+        action="append",
+        default=[],
+        metavar="RX,RY,RZ",
+        help="with --orientation-sigma: the marker frame's rotation in the tool frame, a "
+        "rotation vector in --angle-unit (one per --marker, in their order; default identity)",
+    )
 
 
 def _true_compliances(items: list[str]) -> tuple[list[str], list[float]]:
@@ -195,6 +218,46 @@ def _markers(args: argparse.Namespace) -> Any:
     return np.array([flags.triple(t, "marker", ls) for t in args.marker])
 
 
+def _orientations(args: argparse.Namespace, k: int) -> dict[str, Any]:
+    """The simulation's orientation arguments (rad) of ``--orientation-sigma`` and
+    ``--marker-rotation`` (in --angle-unit); none for points only."""
+    sigma = flags.angle(args, args.orientation_sigma, "orientation-sigma")
+    if sigma is None:
+        if args.marker_rotation:
+            raise InvalidInput(
+                "--marker-rotation needs --orientation-sigma (6-DoF readings)",
+                loc=["marker_rotation"],
+            )
+        return {}
+    out: dict[str, Any] = {"orientation_sigma": _nonnegative("orientation-sigma", sigma, 0.0)}
+    rotations = args.marker_rotation
+    if rotations:
+        if len(rotations) != k:
+            raise InvalidInput(
+                f"--marker-rotation is given {len(rotations)} time(s) for {k} marker(s): one per "
+                "marker, in the order of --marker",
+                loc=["marker_rotation"],
+            )
+        scale = flags.angle_unit_scale(args, "marker-rotation")
+        out["marker_rotations"] = np.array(
+            [flags.triple(t, "marker-rotation", scale) for t in rotations]
+        )
+    return out
+
+
+def _orientation_truth(args: argparse.Namespace) -> dict[str, Any]:
+    """The 6-DoF part of ``--truth-out`` (degrees), nothing for points only."""
+    if args.orientation_sigma is None:
+        return {}
+    scale = math.degrees(flags.angle_unit_scale(args, "orientation-sigma"))
+    return {
+        "orientation_sigma_deg": args.orientation_sigma * scale,
+        "marker_rotations_deg": [
+            list(flags.triple(t, "marker-rotation", scale)) for t in args.marker_rotation
+        ],
+    }
+
+
 def _truth_document(
     args: argparse.Namespace,
     model: Any,
@@ -220,6 +283,7 @@ def _truth_document(
             [*row[:3], row[3] * 1e3 if i < 3 else row[3]] for i, row in enumerate(T.tolist())
         ],
         "markers_mm": (markers * 1e3).tolist(),
+        **_orientation_truth(args),
         "outlier_pose_ids": outlier_ids,
         "compliance": None
         if compliance is None
@@ -252,6 +316,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "markers": markers,
         "T_tracker_base": T,
         "frame": args.frame,
+        **_orientations(args, len(markers)),
     }
     units = {"length_unit": args.length_unit, "angle_unit": args.angle_unit}
     ids: list[str] | None = None
