@@ -37,9 +37,11 @@ _RAD2DEG = 180.0 / math.pi
 
 
 def rad_of_deg(deg: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Degrees to rad, the exact inverse of ``numpy.degrees`` where one exists (so a σ written
-    by :meth:`MeasurementSet.to_csv` in degrees reads back to the same bits): ``deg / (180/π)``,
-    moved by one ulp when that is what ``numpy.degrees`` maps onto ``deg``."""
+    """Degrees to rad, an inverse of ``numpy.degrees``: ``deg / (180/π)``, moved by one ulp when
+    that is what ``numpy.degrees`` maps onto ``deg``. So a σ read from a CSV writes back
+    (:meth:`MeasurementSet.to_csv`) to the same text, and a σ written reads back to the same
+    bits unless ``numpy.degrees`` maps a neighbouring float onto the same value (about one in
+    ten arbitrary floats; values that came from degrees are always kept)."""
     d = np.asarray(deg, dtype=float)
     r = d / _RAD2DEG
     for toward in (np.inf, -np.inf):
