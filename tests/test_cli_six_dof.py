@@ -42,7 +42,7 @@ def test_simulate_then_calibrate_six_dof(
     assert train.sigma_rotation[0, 0] == pytest.approx(math.radians(0.01))
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["orientation_sigma_deg"] == 0.01
-    assert truth["marker_rotations_deg"] == [[5.0, -10.0, 20.0]]
+    assert truth["marker_rotations_rpy_deg"] == [[5.0, -10.0, 20.0]]
     capsys.readouterr()
 
     out = tmp_path / "result.json"
@@ -91,3 +91,37 @@ def test_simulate_orientation_flag_errors(
     assert main(_simulate(tmp_path, *extra)) != 0
     assert words in capsys.readouterr().err
     assert not (tmp_path / "train.csv").exists()
+
+
+def test_a_known_marker_rotation_is_held_and_a_wrong_one_is_caught(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--no-markers --marker NAME=... --marker-rotation NAME=...``: the probe's pose on the
+    flange known. Held at the true rotation the fit reaches the noise and the flange is
+    determined; held at a rotation 1° off (the geometry takes up part of it), the rotation
+    residual gate flags the result."""
+    rpy = "5,-10,20"
+    assert main(_simulate(tmp_path, "--orientation-sigma", "0.01", "--marker-rotation", rpy)) == 0
+    capsys.readouterr()
+
+    def calibrate(rotation: str) -> dict:
+        out = tmp_path / "result.json"
+        cal = [
+            "calibrate", "--robot", "abb-irb120", "--measurements", str(tmp_path / "train.csv"),
+            "--validation", str(tmp_path / "val.csv"), *UNITS, "--frame", "base", "--method",
+            "lm", "--no-markers", "--marker", "marker=0,0,50", "--marker-rotation",
+            f"marker={rotation}", "--accept-suspect", "--out", str(out),
+        ]  # fmt: skip
+        main(cal)
+        return json.loads(out.read_text())
+
+    right = calibrate(rpy)
+    assert not {"marker.rx", "marker.ry", "marker.rz"} & {p["name"] for p in right["parameters"]}
+    assert right["verdict"]["status"] == "accepted", right["verdict"]
+    assert right["statistics"]["validation"]["after"]["mean_mm"] < 0.05
+    assert right["flange"]["determined"]
+    held = right["marker_rotations"]["marker"]["rpy_deg"]
+    np.testing.assert_allclose(held, [5.0, -10.0, 20.0], atol=1e-9)
+    wrong = calibrate("6,-10,20")
+    codes = [r["code"] for r in wrong["verdict"]["reasons"]]
+    assert "rotation-residual-above-noise" in codes and wrong["verdict"]["status"] != "accepted"

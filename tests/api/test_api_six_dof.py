@@ -12,10 +12,12 @@ from typing import Any
 
 import httpx
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from kinecal.calib.data.readers import read_kinecal_csv
 from kinecal.calib.robot import registry as robots
+from kinecal.calib.robot.transforms import matrix_rpy
 from kinecal.evaluation.simulate import perturb_model, simulate
 from tests.support.server import Server, wait_terminal
 
@@ -84,6 +86,38 @@ def test_csv_upload_keeps_orientations_and_a_job_uses_them(service: Any) -> None
     assert all(params[f"probe.r{a}"]["estimated"] for a in "xyz")
     assert params["probe.rx"]["unit"] == "deg"
     assert job["result"]["statistics"]["train"]["after"]["mean_mm"] < 0.05
+    rot = job["result"]["rotation_statistics"]["train"]
+    assert rot["after"]["mean_deg"] < 0.03 < rot["before"]["mean_deg"]
+
+    # the probe's pose on the flange known: held at the given offset and rotation (rpy deg)
+    rpy_deg = [math.degrees(v) for v in matrix_rpy(pin.exp3(np.array([0.1, -0.2, 0.3])))]
+    options = {
+        "markers": False, "marker_offsets": {"probe": [0, 0, 50]}, "length_unit": "mm",
+        "marker_rotations_deg": {"probe": rpy_deg},
+    }  # fmt: skip
+    r = client.post(
+        "/v1/jobs",
+        json={"robot_id": ROBOT, "measurement_id": summary["id"], "method": "lm",
+              "error_model_options": options},
+    )  # fmt: skip
+    assert r.status_code == 202, r.text
+    held = wait_terminal(client, r.json()["id"], timeout=120)
+    assert held["status"] == "succeeded", held["error"]
+    names = {p["name"] for p in held["result"]["parameters"]}
+    assert not names & {"probe.x", "probe.rx"}
+    assert held["result"]["verdict"]["status"] == "accepted", held["result"]["verdict"]
+    got = held["result"]["marker_rotations"]["probe"]["rpy_deg"]
+    np.testing.assert_allclose(got, rpy_deg, atol=1e-9)
+    assert held["error_model_options"]["marker_rotations_rpy_rad"]["probe"] == pytest.approx(
+        [math.radians(v) for v in rpy_deg]
+    )
+    bad = {**options, "marker_rotations_deg": {"nosuch": [0, 0, 0]}}
+    r = client.post(
+        "/v1/jobs",
+        json={"robot_id": ROBOT, "measurement_id": summary["id"], "method": "lm",
+              "error_model_options": bad},
+    )  # fmt: skip
+    assert r.status_code == 422 and "nosuch" in r.text, r.text  # checked before it is queued
 
 
 def test_json_upload_with_orientations(service: Any) -> None:

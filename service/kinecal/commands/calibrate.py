@@ -126,17 +126,18 @@ def _error_model(args: argparse.Namespace, model: RobotModel, markers: tuple[str
     return em, named
 
 
-def _marker_rotations(items: list[str]) -> dict[str, tuple[float, float, float]] | None:
-    """``--marker-rotation NAME=ROLL,PITCH,YAW`` (deg) as {name: rpy} in rad."""
+def _marker_rotations(args: argparse.Namespace) -> dict[str, tuple[float, float, float]] | None:
+    """``--marker-rotation NAME=ROLL,PITCH,YAW`` (in --angle-unit) as {name: rpy} in rad."""
     named: dict[str, tuple[float, float, float]] = {}
-    for item in items:
+    for item in args.marker_rotation:
         name, sep, rpy = item.partition("=")
         if not sep or not name:
             raise InvalidInput(
-                f"--marker-rotation must be NAME=ROLL,PITCH,YAW (deg), got {item!r}",
+                f"--marker-rotation must be NAME=ROLL,PITCH,YAW, got {item!r}",
                 loc=["marker-rotation"],
             )
-        named[name] = flags.triple(rpy, "marker-rotation", math.pi / 180.0)
+        scale = flags.angle_unit_scale(args, "marker-rotation")
+        named[name] = flags.triple(rpy, "marker-rotation", scale)
     return named or None
 
 
@@ -338,7 +339,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     kind = em.kind
     problem: Any = build_problem(
         model, train, error_model=em, validation=val, marker_guess=guess,
-        marker_rotation_guess=_marker_rotations(args.marker_rotation),
+        marker_rotation_guess=_marker_rotations(args),
     )  # fmt: skip
     compliance = _calibrate_compliance(args, model, problem.measurements.q)
     if compliance is not None:

@@ -49,9 +49,9 @@ def add_error_model_flags(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME=ROLL,PITCH,YAW",
-        help="rotation of the frame of 6-DoF marker NAME in the tool frame, deg (URDF"
-        " roll-pitch-yaw): held with --no-markers (default: the tool frame's orientation), the"
-        " starting guess otherwise (repeatable)",
+        help="rotation of the frame of 6-DoF marker NAME in the tool frame, roll-pitch-yaw (URDF"
+        " convention) in --angle-unit: held with --no-markers (default: the tool frame's"
+        " orientation), the starting guess otherwise (repeatable)",
     )
     p.add_argument(
         "--registration",

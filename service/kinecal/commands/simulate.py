@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..calib.data.orientation import rpy_matrices
 from ..calib.errors import InvalidInput
 from ..calib.problem.compliance import deflections
 from ..evaluation import simulate as sim
@@ -115,9 +116,10 @@ def _add_orientation_flags(s: argparse.ArgumentParser) -> None:
         "--marker-rotation",
         action="append",
         default=[],
-        metavar="RX,RY,RZ",
-        help="with --orientation-sigma: the marker frame's rotation in the tool frame, a "
-        "rotation vector in --angle-unit (one per --marker, in their order; default identity)",
+        metavar="ROLL,PITCH,YAW",
+        help="with --orientation-sigma: the marker frame's rotation in the tool frame, "
+        "roll-pitch-yaw (URDF convention) in --angle-unit (one per --marker, in their order; "
+        "default identity)",
     )
 
 
@@ -239,8 +241,8 @@ def _orientations(args: argparse.Namespace, k: int) -> dict[str, Any]:
                 loc=["marker_rotation"],
             )
         scale = flags.angle_unit_scale(args, "marker-rotation")
-        out["marker_rotations"] = np.array(
-            [flags.triple(t, "marker-rotation", scale) for t in rotations]
+        out["marker_rotations"] = rpy_matrices(
+            np.array([flags.triple(t, "marker-rotation", scale) for t in rotations])
         )
     return out
 
@@ -252,7 +254,7 @@ def _orientation_truth(args: argparse.Namespace) -> dict[str, Any]:
     scale = math.degrees(flags.angle_unit_scale(args, "orientation-sigma"))
     return {
         "orientation_sigma_deg": args.orientation_sigma * scale,
-        "marker_rotations_deg": [
+        "marker_rotations_rpy_deg": [
             list(flags.triple(t, "marker-rotation", scale)) for t in args.marker_rotation
         ],
     }
