@@ -45,3 +45,22 @@ def test_readme_cli_walkthrough_runs(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert result["verdict"]["status"] == "accepted"
     assert result["pose_ids"][:2] == planned[:2]
     assert Path("calibrated.urdf").exists() and Path("calibrated-dh.json").exists()
+
+
+def test_readme_six_dof_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The "6-DoF measurements" example: a probe's orientations measured, its rotation on the
+    flange identified, the rotation errors down to the noise (0.01°)."""
+    monkeypatch.chdir(tmp_path)
+    text = README.read_text(encoding="utf-8").split("### 6-DoF measurements", 1)[1]
+    block = re.search(r"```bash\n(.*?)```", text, re.S)
+    assert block, "the 6-DoF section has no bash block"
+    lines = [line.strip() for line in block.group(1).replace("\\\n", " ").splitlines()]
+    argvs = [shlex.split(line)[1:] for line in lines if line.startswith("kinecal ")]
+    assert [a[0] for a in argvs] == ["simulate", "calibrate"]
+    for argv in argvs:
+        assert main(argv) == 0, argv
+    result = json.loads(Path("result.json").read_text())
+    assert result["verdict"]["status"] == "accepted"
+    assert {"marker.rx", "marker.ry", "marker.rz"} <= {p["name"] for p in result["parameters"]}
+    after = result["rotation_statistics"]["validation"]["after"]["mean_deg"]
+    assert after < 0.03 < result["rotation_statistics"]["validation"]["before"]["mean_deg"]
