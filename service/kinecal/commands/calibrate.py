@@ -275,16 +275,11 @@ def _summary(result: Any, flagged: str, compliance_doc: Any, structure: Any) -> 
     """The one-line summary of a calibration: statistics, free parameters, time, verdict,
     compliances and the residual diagnosis."""
     st = result.statistics
-    summary = (
-        f"{result.method}: {result.status} ({result.message}); train mean "
-        f"{st.train_before.mean * 1e3:.4f} -> {st.train_after.mean * 1e3:.4f} mm"
-    )
-    if st.validation_after is not None and st.validation_before is not None:
-        summary += (
-            f"; validation mean {st.validation_before.mean * 1e3:.4f} -> "
-            f"{st.validation_after.mean * 1e3:.4f} mm"
-        )
-    summary += _rotation_summary(result)
+    summary = f"{result.method}: {result.status} ({result.message})"
+    summary += _before_after(st, "", 1e3, "mm")
+    rs = getattr(result, "rotation_statistics", None)
+    if rs is not None:  # measured orientations (6-DoF)
+        summary += _before_after(rs, " rotation", 180.0 / math.pi, "deg")
     summary += f"; {len(result.free_names)} of {len(result.parameters)} parameters free"
     summary += f"; {result.timing_s * 1e3:.1f} ms{flagged}; verdict {result.verdict.status}"
     for joint in (compliance_doc or {}).get("joints", []):
@@ -313,20 +308,14 @@ def _summary(result: Any, flagged: str, compliance_doc: Any, structure: Any) -> 
     return summary
 
 
-def _rotation_summary(result: Any) -> str:
-    """The rotation errors of measured orientations (deg) for the summary line; "" without."""
-    rs = getattr(result, "rotation_statistics", None)
-    if rs is None:
-        return ""
-    text = (
-        f"; train rotation mean {math.degrees(rs.train_before.mean):.4f} -> "
-        f"{math.degrees(rs.train_after.mean):.4f} deg"
-    )
-    if rs.validation_before is not None and rs.validation_after is not None:
-        text += (
-            f"; validation rotation mean {math.degrees(rs.validation_before.mean):.4f} -> "
-            f"{math.degrees(rs.validation_after.mean):.4f} deg"
-        )
+def _before_after(st: Any, what: str, scale: float, unit: str) -> str:
+    """``; train<what> mean A -> B <unit>`` and the same for validation when there is one
+    (statistics in SI times ``scale``)."""
+    text = f"; train{what} mean {st.train_before.mean * scale:.4f} -> "
+    text += f"{st.train_after.mean * scale:.4f} {unit}"
+    if st.validation_before is not None and st.validation_after is not None:
+        text += f"; validation{what} mean {st.validation_before.mean * scale:.4f} -> "
+        text += f"{st.validation_after.mean * scale:.4f} {unit}"
     return text
 
 

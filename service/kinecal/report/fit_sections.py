@@ -5,10 +5,26 @@ identifiability, outliers, residual structure and compliance.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from typing import Any
 
 from .cells import _axis_value, _display_unit, _e, _f, _outlier_items, _param
 from .context import PageSections
+
+
+def _stages(
+    statistics: Mapping[str, Any],
+) -> Iterator[tuple[str, str, Mapping[str, Any], Mapping[str, Any]]]:
+    """``(set, stage, set block, stage statistics)`` of a statistics document: train then
+    validation, before then after, skipping what is absent."""
+    for key in ("train", "validation"):
+        block = statistics.get(key)
+        if not isinstance(block, Mapping):
+            continue
+        for stage in ("before", "after"):
+            st = block.get(stage)
+            if isinstance(st, Mapping):
+                yield key, stage, block, st
 
 
 class FitSections(PageSections):
@@ -24,28 +40,21 @@ class FitSections(PageSections):
             "<th>poses</th><th>mean</th><th>std</th><th>max</th><th>RMS</th>"
             "<th>x range</th><th>y range</th><th>z range</th></tr>",
         ]
-        for key in ("train", "validation"):
-            block = s.get(key)
-            if not isinstance(block, Mapping):
-                continue
-            for stage in ("before", "after"):
-                st = block.get(stage)
-                if not isinstance(st, Mapping):
-                    continue
-                ranges = []
-                for k, ax in enumerate("xyz"):
-                    lo = _axis_value(st.get("axis_min_mm"), ax, k)
-                    hi = _axis_value(st.get("axis_max_mm"), ax, k)
-                    ranges.append("—" if lo is None else f"{_f(lo, 3)} … {_f(hi, 3)}")
-                n = st.get("n_points", st.get("n_poses", block.get("n_poses")))
-                out.append(
-                    f"<tr><td class='l'>{_e(key)}</td><td class='l'>{stage}</td>"
-                    f"<td>{_e(n) if n is not None else '—'}</td><td>{_f(st.get('mean_mm'))}</td>"
-                    f"<td>{_f(st.get('std_mm'))}</td><td>{_f(st.get('max_mm'))}</td>"
-                    f"<td>{_f(st.get('rms_mm'))}</td>"
-                    + "".join(f"<td>{r}</td>" for r in ranges)
-                    + "</tr>"
-                )
+        for key, stage, block, st in _stages(s):
+            ranges = []
+            for k, ax in enumerate("xyz"):
+                lo = _axis_value(st.get("axis_min_mm"), ax, k)
+                hi = _axis_value(st.get("axis_max_mm"), ax, k)
+                ranges.append("—" if lo is None else f"{_f(lo, 3)} … {_f(hi, 3)}")
+            n = st.get("n_points", st.get("n_poses", block.get("n_poses")))
+            out.append(
+                f"<tr><td class='l'>{_e(key)}</td><td class='l'>{stage}</td>"
+                f"<td>{_e(n) if n is not None else '—'}</td><td>{_f(st.get('mean_mm'))}</td>"
+                f"<td>{_f(st.get('std_mm'))}</td><td>{_f(st.get('max_mm'))}</td>"
+                f"<td>{_f(st.get('rms_mm'))}</td>"
+                + "".join(f"<td>{r}</td>" for r in ranges)
+                + "</tr>"
+            )
         out.append("</table>")
         noise = self.d.get("noise")
         if isinstance(noise, Mapping) and noise.get("sigma_mm") is not None:
@@ -71,21 +80,14 @@ class FitSections(PageSections):
             "<table id='rotation-stats-table'><tr><th class='l'>set</th><th class='l'>stage</th>"
             "<th>orientations</th><th>mean</th><th>std</th><th>max</th><th>RMS</th></tr>",
         ]
-        for key in ("train", "validation"):
-            block = s.get(key)
-            if not isinstance(block, Mapping):
-                continue
-            for stage in ("before", "after"):
-                st = block.get(stage)
-                if not isinstance(st, Mapping):
-                    continue
-                n = st.get("n_orientations")
-                out.append(
-                    f"<tr><td class='l'>{_e(key)}</td><td class='l'>{stage}</td>"
-                    f"<td>{_e(n) if n is not None else '—'}</td><td>{_f(st.get('mean_deg'))}</td>"
-                    f"<td>{_f(st.get('std_deg'))}</td><td>{_f(st.get('max_deg'))}</td>"
-                    f"<td>{_f(st.get('rms_deg'))}</td></tr>"
-                )
+        for key, stage, _block, st in _stages(s):
+            n = st.get("n_orientations")
+            out.append(
+                f"<tr><td class='l'>{_e(key)}</td><td class='l'>{stage}</td>"
+                f"<td>{_e(n) if n is not None else '—'}</td><td>{_f(st.get('mean_deg'))}</td>"
+                f"<td>{_f(st.get('std_deg'))}</td><td>{_f(st.get('max_deg'))}</td>"
+                f"<td>{_f(st.get('rms_deg'))}</td></tr>"
+            )
         out.append(
             "</table><p class='note'>Angle between the model's and the measured marker frame of "
             "each measured orientation (6-DoF measurements).</p>"

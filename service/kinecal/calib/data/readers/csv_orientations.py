@@ -124,18 +124,21 @@ class OrientationHeader:
         return prefix
 
     def _quaternion(self, prefix: str | None, found: dict[str, Column]) -> MarkerOrientation:
-        for part in QUATERNION_PARTS:
-            if part not in found:
-                missing = _named(prefix, f"q{part}")
-                raise self._error(
-                    f"column {missing!r} missing: a quaternion has the four columns "
-                    f"{[_named(prefix, 'q' + p) for p in QUATERNION_PARTS]}",
-                    missing,
-                )
-        cols = [found[p] for p in QUATERNION_PARTS]
+        names = [_named(prefix, f"q{p}") for p in QUATERNION_PARTS]
+        cols = self._complete(found, QUATERNION_PARTS, names, "a quaternion has the four")
         return MarkerOrientation(
             "quaternion", tuple(c for c, _ in cols), tuple(n for _, n in cols), 1.0
         )
+
+    def _complete(
+        self, found: dict[str, Column], parts: Sequence[str], names: list[str], what: str
+    ) -> list[Column]:
+        """The columns of ``parts`` in order; the first missing one is an error naming it
+        (``what``: "a quaternion has the four", ...)."""
+        for part, name in zip(parts, names, strict=True):
+            if part not in found:
+                raise self._error(f"column {name!r} missing: {what} columns {names}", name)
+        return [found[p] for p in parts]
 
     def _rpy(self, prefix: str | None, units: dict[str, dict[str, Column]]) -> MarkerOrientation:
         if len(units) > 1:
@@ -145,15 +148,8 @@ class OrientationHeader:
                 names[0],
             )
         ((unit, found),) = units.items()
-        for part in RPY_PARTS:
-            if part not in found:
-                missing = _named(prefix, f"{part}_{unit}")
-                raise self._error(
-                    f"column {missing!r} missing: roll-pitch-yaw has the three columns "
-                    f"{[_named(prefix, f'{p}_{unit}') for p in RPY_PARTS]}",
-                    missing,
-                )
-        cols = [found[p] for p in RPY_PARTS]
+        names = [_named(prefix, f"{p}_{unit}") for p in RPY_PARTS]
+        cols = self._complete(found, RPY_PARTS, names, "roll-pitch-yaw has the three")
         return MarkerOrientation(
             "rpy", tuple(c for c, _ in cols), tuple(n for _, n in cols), RPY_SCALE[unit]
         )
