@@ -19,7 +19,6 @@ import httpx
 import numpy as np
 import pytest
 
-from kinecal.calib.data.measurements import MeasurementSet
 from kinecal.calib.data.readers import read_kinecal_csv
 from tests.support.scenarios import tool0_errors, verdict_campaign
 from tests.support.server import Server, wait_terminal
@@ -210,27 +209,22 @@ def test_upload_with_impossible_joint_values_is_refused(client, campaign):
         frame="base",
     )
     q = np.array(ms.q)
-    q[2, 1] = math.radians(40000.0)  # 698 rad: outside the limits read as rad and as deg
-    bad = MeasurementSet.create(ms.joint_names, q, ms.points, frame="base", pose_ids=ms.pose_ids)
-    r = client.post(
-        f"/v1/robots/{ROBOT}/measurements",
-        params={"angle_unit": "deg", "length_unit": "mm", "frame": "base"},
-        content=bad.to_csv(length_unit="mm", angle_unit="deg"),
-        headers={"Content-Type": "text/csv"},
-    )
-    assert r.status_code == 422, r.text
-    assert r.json()["errors"][0]["loc"] == ["body", "pose", ms.pose_ids[2], "joint_2"]
+
+    def upload_with_joint_2(deg: float) -> httpx.Response:
+        q[2, 1] = math.radians(deg)
+        r = client.post(
+            f"/v1/robots/{ROBOT}/measurements",
+            params={"angle_unit": "deg", "length_unit": "mm", "frame": "base"},
+            content=ms.replaced(q=q).to_csv(length_unit="mm", angle_unit="deg"),
+            headers={"Content-Type": "text/csv"},
+        )
+        assert r.status_code == 422, r.text
+        assert r.json()["errors"][0]["loc"] == ["body", "pose", ms.pose_ids[2], "joint_2"]
+        return r
+
+    upload_with_joint_2(40000.0)  # 698 rad: outside the limits read as rad and as deg
     # declared deg, 15x outside the limits: not "degrees declared as rad", refused
-    q[2, 1] = math.radians(2745.0)
-    bad = MeasurementSet.create(ms.joint_names, q, ms.points, frame="base", pose_ids=ms.pose_ids)
-    r = client.post(
-        f"/v1/robots/{ROBOT}/measurements",
-        params={"angle_unit": "deg", "length_unit": "mm", "frame": "base"},
-        content=bad.to_csv(length_unit="mm", angle_unit="deg"),
-        headers={"Content-Type": "text/csv"},
-    )
-    assert r.status_code == 422, r.text
-    assert r.json()["errors"][0]["loc"] == ["body", "pose", ms.pose_ids[2], "joint_2"]
+    r = upload_with_joint_2(2745.0)
     assert "2745°" in r.text and "angle_unit=deg" not in r.text
     # missing units: all named at once
     r = client.post(

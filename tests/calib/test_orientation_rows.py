@@ -104,10 +104,11 @@ def test_measurement_set_orientation_checks_name_what_is_wrong():
     back = MeasurementSet.from_dict(ms.to_dict())
     assert back.sha256() == ms.sha256()
     assert ms.subset([0, 3]).n_orientations == 1
-    pts_only = MeasurementSet.create(
-        ms.joint_names, ms.q, ms.points, frame="base", markers=ms.markers
-    )
-    assert "orientations" not in pts_only.to_dict()
+    pts_only = ms.replaced(orientations=None, sigma_rotation=None)
+    assert "orientations" not in pts_only.to_dict() and pts_only.n_orientations == 0
+    assert ms.replaced().sha256() == ms.sha256()
+    with pytest.raises(InvalidInput, match="unknown measurement set fields"):
+        ms.replaced(colour="red")
     args = (ms.joint_names, ms.q, ms.points)
     quat = np.array(ms.orientations)
     with pytest.raises(InvalidInput, match=r"missing: \['sigma'\]"):

@@ -12,7 +12,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from kinecal.calib.data.measurements import MeasurementSet
 from kinecal.calib.identify import solve
 from kinecal.calib.problem.calibration_problem import CalibrationProblem
 from kinecal.calib.robot import registry as robots
@@ -111,16 +110,7 @@ def _round_trip(sm: RobotModel, sigma_rotation_declared: float) -> dict[str, flo
     )
     ms = sim.measurements
     if sigma_rotation_declared != SIGMA_ROT:
-        ms = MeasurementSet.create(
-            ms.joint_names,
-            ms.q,
-            ms.points,
-            frame=ms.frame,
-            markers=ms.markers,
-            sigma=ms.sigma,
-            orientations=ms.orientations,
-            sigma_rotation=sigma_rotation_declared,
-        )
+        ms = ms.replaced(sigma_rotation=sigma_rotation_declared)
     problem = six_dof.build(sm, ms, six_dof.SIX_DOF)
     assert problem is not None
     result = solve(problem, "lm")

@@ -154,15 +154,7 @@ def _held_rotations(problem: CalibrationProblem) -> None:
 
 def _points_only(ms: MeasurementSet) -> MeasurementSet:
     """The same readings without their orientations."""
-    return MeasurementSet.create(
-        ms.joint_names,
-        ms.q,
-        ms.points,
-        frame=ms.frame,
-        markers=ms.markers,
-        sigma=ms.sigma,
-        pose_ids=ms.pose_ids,
-    )
+    return ms.replaced(orientations=None, sigma_rotation=None)
 
 
 def _random_rotation(rng: np.random.Generator) -> Array:

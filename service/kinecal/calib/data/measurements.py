@@ -217,6 +217,23 @@ class MeasurementSet:
             sigma_rotation=None if self.sigma_rotation is None else self.sigma_rotation[idx],
         )
 
+    def replaced(self, **changes: Any) -> MeasurementSet:
+        """The same set with the :meth:`create` arguments ``changes`` (SI) in place of its own,
+        re-validated: e.g. ``replaced(orientations=None, sigma_rotation=None)`` (the points
+        alone) or ``replaced(q=...)``."""
+        fields: dict[str, Any] = {
+            "joint_names": self.joint_names, "q": self.q, "points": self.points,
+            "frame": self.frame, "markers": self.markers, "sigma": self.sigma,
+            "pose_ids": self.pose_ids, "warnings": self.warnings,
+            "orientations": self.orientations, "sigma_rotation": self.sigma_rotation,
+        }  # fmt: skip
+        unknown = sorted(set(changes) - set(fields))
+        if unknown:
+            raise InvalidInput(f"unknown measurement set fields {unknown}", loc=[unknown[0]])
+        fields.update(changes)
+        names, q, points = fields.pop("joint_names"), fields.pop("q"), fields.pop("points")
+        return MeasurementSet.create(names, q, points, **fields)
+
     def reorder_joints(self, joint_names: Sequence[str]) -> MeasurementSet:
         """The same set with the joint columns in the order ``joint_names`` (same names)."""
         names = tuple(joint_names)
