@@ -116,6 +116,17 @@ def test_drift_by_hand() -> None:
     assert row["unit"] == "mm" and row["change"] == pytest.approx(0.004, rel=1e-9)
 
 
+def test_marker_rotations_of_6dof_runs_are_passed_over_with_the_reason() -> None:
+    def doc(rx: float) -> dict[str, Any]:
+        d = _doc(0.0, 1.0)
+        d["parameters"] = [*d["parameters"], _param("probe.rx", "marker", "deg", rx, 0.001)]
+        return d
+
+    cmp = compare(_run("r1", doc(0.0), 0), _run("r2", doc(5.0), 1))
+    assert "probe.rx" not in {d.name for d in cmp.drifts}
+    assert any(name == "probe.rx" and "6-DoF" in why for name, why in cmp.not_compared)
+
+
 def test_angle_changes_wrap() -> None:
     a = _run("r1", _doc(179.99, 1.0), 0)
     b = _run("r2", _doc(-179.99, 1.0), 1)

@@ -52,6 +52,13 @@ EXCLUDED_GROUPS: Mapping[str, str] = {
     "tracker is set up again and says nothing of the arm",
 }
 
+#: Why the rotation parameters of 6-DoF markers (``<marker>.rx/.ry/.rz``) are not compared.
+MARKER_ROTATION_REASON = (
+    "a 6-DoF marker frame's rotation parameter is a correction of a start estimated from each "
+    "run's own orientations, not comparable between runs (the rotations themselves are the "
+    "results' marker_rotations)"
+)
+
 #: At most this many passed-over runs are named per comparison (the rest are counted).
 MAX_PASSED_OVER = 10
 
@@ -285,6 +292,9 @@ def _compare(a: CalibrationRun, b: CalibrationRun, k: float) -> Comparison:
     two_pi = 2.0 * math.pi
     for pa, pb in zip(a.parameters, b.parameters, strict=True):
         if pb.group in EXCLUDED_GROUPS:
+            continue
+        if pb.group == "marker" and pb.unit in ("rad", "deg"):
+            skipped.append((pb.name, MARKER_ROTATION_REASON))
             continue
         sa, sb = pa.std, pb.std
         if pa.identified is None or pb.identified is None:
