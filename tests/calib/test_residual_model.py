@@ -37,11 +37,16 @@ def eccentric():
     return c, _geometric(c)
 
 
+#: The fitted models' cross-validation: 3 folds (outer and inner) instead of the default 5 fit
+#: about a third as many models; the default is fitted by the tests below that fit their own.
+FOLDS = 3
+
+
 @pytest.fixture(scope="module")
 def fitted(eccentric):
     _, geometric = eccentric
     return {
-        kind: fit_residual_model(geometric, ResidualModelOptions(kind=kind))
+        kind: fit_residual_model(geometric, ResidualModelOptions(kind=kind, folds=FOLDS))
         for kind in ("kernel-ridge", "gp", "mlp")
     }
 
@@ -95,7 +100,7 @@ def test_outlier_poses_are_left_out(eccentric):
 
 def test_fit_is_deterministic_and_the_stored_model_predicts_the_same(eccentric, fitted):
     c, geometric = eccentric
-    b = fit_residual_model(geometric, ResidualModelOptions(kind="kernel-ridge"))
+    b = fit_residual_model(geometric, ResidualModelOptions(kind="kernel-ridge", folds=FOLDS))
     q = HOME + np.random.default_rng(1).uniform(-SPAN_RAD, SPAN_RAD, (20, 6))
     a = fitted["kernel-ridge"]
     assert np.array_equal(a.residual_model.predict(q), b.residual_model.predict(q))
