@@ -17,7 +17,7 @@ def test_plans_run_on_celery_workers_within_their_limit(
         postgres_url,
         redis_url,
         KINECAL_PLAN_WAIT_S="0",
-        KINECAL_PLAN_TIME_LIMIT_S="20",
+        KINECAL_PLAN_TIME_LIMIT_S="10",
         KINECAL_JOB_KILL_GRACE_S="1",
     )
     try:
