@@ -31,7 +31,7 @@ ENV = {
     "KINECAL_PLAN_WAIT_S": "0",
     "KINECAL_PLAN_CONCURRENCY": "1",
     "KINECAL_PLAN_QUEUE": "2",
-    "KINECAL_PLAN_TIME_LIMIT_S": "6",
+    "KINECAL_PLAN_TIME_LIMIT_S": "3",
     # a worker kill would come long after this test gave up: only the stop inside the worker
     # can end the plans in time
     "KINECAL_JOB_KILL_GRACE_S": "600",

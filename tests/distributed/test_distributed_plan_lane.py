@@ -36,7 +36,7 @@ def test_plans_take_turns_with_calibration_jobs_on_celery(
         KINECAL_PLAN_WAIT_S="0",
         KINECAL_PLAN_CONCURRENCY="1",
         KINECAL_PLAN_QUEUE="2",
-        KINECAL_PLAN_TIME_LIMIT_S="6",
+        KINECAL_PLAN_TIME_LIMIT_S="3",
         # Celery's soft limit (time limit + grace) and the reaper's kill come far later
         KINECAL_JOB_KILL_GRACE_S="30",
     )
@@ -58,7 +58,7 @@ def test_plans_take_turns_with_calibration_jobs_on_celery(
         for refused in (a for a in answers if a.status_code == 429):
             assert refused.json()["type"] == "urn:kinecal:problem:plan-lane-full"
             assert int(refused.headers["retry-after"]) >= 1
-        # a calibration job behind three plans of 6 s each, on one pool process
+        # a calibration job behind three plans of 3 s each, on one pool process
         job = cluster.submit(measurement)
         done = cluster.wait_all([job], timeout=120)[job]
         assert done["status"] == "succeeded", done
