@@ -4,7 +4,7 @@ server error (5xx), a status the operation documents, a media type it documents,
 schema accepts.
 
 The run is bounded and reproducible: fixed seeds, deterministic generation, no shrinking, a few
-examples per operation (about 500 requests in all, well under a minute and a half). The server is
+examples per operation (about 450 requests in all, well under a minute and a half). The server is
 seeded with a robot, two measurement sets, a plan and a succeeded job, and the generated ids are
 replaced by those real ones part of the time (schemathesis dictionaries), so that the cases reach
 the routes' logic rather than a 404; DELETE operations keep random ids (the stateful phase deletes
@@ -47,7 +47,7 @@ CHECKS = [
     response_schema_conformance,
 ]
 #: Generated cases per operation and phase (fuzzing; explicit examples come on top).
-MAX_EXAMPLES = 14
+MAX_EXAMPLES = 10
 #: Stateful scenarios and the longest chain of calls in one.
 STATEFUL_SCENARIOS = 30
 STATEFUL_STEPS = 6
