@@ -36,7 +36,7 @@ def _upload(client: httpx.Client, ms: Any) -> str:
     return str(r.json()["id"])
 
 
-def _job(client: httpx.Client, train: str, val: str, **extra: Any) -> dict[str, Any]:
+def _submit(client: httpx.Client, train: str, val: str, **extra: Any) -> str:
     body = {
         "robot_id": ROBOT,
         "measurement_id": train,
@@ -48,7 +48,11 @@ def _job(client: httpx.Client, train: str, val: str, **extra: Any) -> dict[str, 
     }
     r = client.post("/v1/jobs", json=body)
     assert r.status_code == 202, r.text
-    job = wait_terminal(client, r.json()["id"], timeout=300)
+    return str(r.json()["id"])
+
+
+def _succeeded(client: httpx.Client, job_id: str) -> dict[str, Any]:
+    job = wait_terminal(client, job_id, timeout=300)
     assert job["status"] == "succeeded", job["error"]
     return job
 
@@ -60,11 +64,13 @@ def service(tmp_path_factory: pytest.TempPathFactory) -> Any:
     with Server(tmp_path_factory.mktemp("residual") / "kinecal.db", workers=2) as server:
         client = httpx.Client(base_url=server.url, timeout=120)
         ids = [_upload(client, ms) for ms in (c.train, c.validation, clean.train, clean.validation)]
-        geometric = _job(client, ids[0], ids[1])
-        learned = _job(client, ids[0], ids[1], residual_model="kernel-ridge")
-        declined = _job(
-            client, ids[2], ids[3], residual_model={"kind": "gp", "folds": 4, "seed": 2}
-        )
+        # the three jobs at once: the two workers run them side by side
+        jobs = [
+            _submit(client, ids[0], ids[1]),
+            _submit(client, ids[0], ids[1], residual_model="kernel-ridge"),
+            _submit(client, ids[2], ids[3], residual_model={"kind": "gp", "folds": 4, "seed": 2}),
+        ]
+        geometric, learned, declined = (_succeeded(client, job) for job in jobs)
         yield {
             "client": client,
             "campaign": c,
