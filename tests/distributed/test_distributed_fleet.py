@@ -198,8 +198,8 @@ def kill_in_the_middle_of_a_job(
 def test_jobs_survive_killed_workers_and_an_api_restart(
     cluster: Cluster, postgres_url: str, redis_url: str
 ) -> None:
-    cluster.start_api()
-    replica = httpx.Client(base_url=cluster.start_replica(), timeout=30.0)
+    (replica_url,) = cluster.start_api_and_replicas(1)
+    replica = httpx.Client(base_url=replica_url, timeout=30.0)
     measurement_ids = [cluster.upload_measurements(45, seed) for seed in range(4)]
     # A backlog first (queued in Redis, no worker yet), so that the kills below land mid-run;
     # half of it through a second API replica.

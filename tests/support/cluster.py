@@ -140,11 +140,21 @@ class Cluster:
         """Start (or restart) the primary API process on ``self.port``."""
         self.api = self._start_uvicorn(self.port, timeout)
 
-    def start_replica(self, timeout: float = 60.0) -> str:
-        """Start one more API process (another port, same database and broker); its URL."""
-        port = free_port()
-        self.replicas.append(self._start_uvicorn(port, timeout))
-        return self.authenticated(f"http://127.0.0.1:{port}")
+    def start_api_and_replicas(self, count: int, timeout: float = 60.0) -> list[str]:
+        """Start the primary API process and ``count`` more (other ports, same database and
+        broker) side by side, their start-ups overlapping; the replicas' URLs once all are
+        healthy."""
+        ports = [self.port]
+        while len(ports) < 1 + count:
+            port = free_port()
+            if port not in ports:
+                ports.append(port)
+        processes = [self._spawn(uvicorn_argv(p), f"api-{p}-{len(self.logs)}") for p in ports]
+        self.api = processes[0]
+        self.replicas.extend(processes[1:])
+        for port, process in zip(ports, processes, strict=True):
+            wait_healthy(f"http://127.0.0.1:{port}", process, timeout, self.log_text)
+        return [self.authenticated(f"http://127.0.0.1:{port}") for port in ports[1:]]
 
     def authenticated(self, url: str) -> str:
         """``url`` with the cluster's token as its user info's password."""
