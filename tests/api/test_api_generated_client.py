@@ -9,6 +9,7 @@ import re
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -94,7 +95,15 @@ def _upload(api: Any, models: Any, client: Any, robot: str, n: int, seed: int) -
 
 
 def test_a_generated_client_runs_the_readme_flow(tmp_path: Path) -> None:
-    package = generate(tmp_path)
+    server = Server(tmp_path / "kinecal.db", workers=2)
+    try:
+        with ThreadPoolExecutor(1) as pool:
+            starting = pool.submit(server.start)  # the server starts while the client is made
+            package = generate(tmp_path)
+        starting.result()
+    except BaseException:
+        server.stop()
+        raise
     models = importlib.import_module(f"{PACKAGE}.models")
     ops = {
         "health": ["get_health_ready"],
@@ -117,7 +126,7 @@ def test_a_generated_client_runs_the_readme_flow(tmp_path: Path) -> None:
         importlib.import_module(f"{PACKAGE}.api.{tag}") for tag in ops
     )
     try:
-        with Server(tmp_path / "kinecal.db", workers=2) as server:
+        try:
             assert server.token
             client = package.AuthenticatedClient(
                 base_url=server.base_url, token=server.token, raise_on_unexpected_status=True
@@ -215,6 +224,8 @@ def test_a_generated_client_runs_the_readme_flow(tmp_path: Path) -> None:
             assert isinstance(report, str) and "<html" in report.lower()
             listed_jobs = jobs.list_jobs.sync(client=client)
             assert job.id in [j.id for j in listed_jobs.items]
+        finally:
+            server.stop()
     finally:
         sys.path.remove(str(tmp_path))
         for name in [m for m in sys.modules if m.split(".")[0] == PACKAGE]:
