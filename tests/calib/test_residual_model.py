@@ -38,7 +38,7 @@ def eccentric():
 
 
 #: The fitted models' cross-validation: 3 folds (outer and inner) instead of the default 5 fit
-#: about a third as many models; the default is fitted by the tests below that fit their own.
+#: about a third as many models; the default is fitted on the clean campaign below.
 FOLDS = 3
 
 
@@ -90,7 +90,9 @@ def test_clean_data_falls_back_and_says_so():
 def test_outlier_poses_are_left_out(eccentric):
     _c, geometric = eccentric
     result = fit_residual_model(
-        geometric, ResidualModelOptions(kind="kernel-ridge"), exclude_poses=["t000", "t001"]
+        geometric,
+        ResidualModelOptions(kind="kernel-ridge", folds=FOLDS),
+        exclude_poses=["t000", "t001"],
     )
     rm = result.residual_model
     assert rm is not None
