@@ -37,11 +37,16 @@ def eccentric():
     return c, _geometric(c)
 
 
+#: The fitted models' cross-validation: 3 folds (outer and inner) instead of the default 5 fit
+#: about a third as many models; the default is fitted on the clean campaign below.
+FOLDS = 3
+
+
 @pytest.fixture(scope="module")
 def fitted(eccentric):
     _, geometric = eccentric
     return {
-        kind: fit_residual_model(geometric, ResidualModelOptions(kind=kind))
+        kind: fit_residual_model(geometric, ResidualModelOptions(kind=kind, folds=FOLDS))
         for kind in ("kernel-ridge", "gp", "mlp")
     }
 
@@ -85,7 +90,9 @@ def test_clean_data_falls_back_and_says_so():
 def test_outlier_poses_are_left_out(eccentric):
     _c, geometric = eccentric
     result = fit_residual_model(
-        geometric, ResidualModelOptions(kind="kernel-ridge"), exclude_poses=["t000", "t001"]
+        geometric,
+        ResidualModelOptions(kind="kernel-ridge", folds=FOLDS),
+        exclude_poses=["t000", "t001"],
     )
     rm = result.residual_model
     assert rm is not None
@@ -95,7 +102,7 @@ def test_outlier_poses_are_left_out(eccentric):
 
 def test_fit_is_deterministic_and_the_stored_model_predicts_the_same(eccentric, fitted):
     c, geometric = eccentric
-    b = fit_residual_model(geometric, ResidualModelOptions(kind="kernel-ridge"))
+    b = fit_residual_model(geometric, ResidualModelOptions(kind="kernel-ridge", folds=FOLDS))
     q = HOME + np.random.default_rng(1).uniform(-SPAN_RAD, SPAN_RAD, (20, 6))
     a = fitted["kernel-ridge"]
     assert np.array_equal(a.residual_model.predict(q), b.residual_model.predict(q))
