@@ -47,8 +47,23 @@ test-tools:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
 	fi
 
+# The suite runs as two pytest processes side by side: the service tests (servers, worker pools,
+# PostgreSQL, Redis and Celery) and the rest (the numerical core, the CLI, the report). Each
+# keeps about one core busy, and they share no database, queue or port. The rest's output is
+# printed after the service tests'; the target fails when either fails. With PYTEST_ARGS one
+# pytest runs with those arguments instead (e.g. PYTEST_ARGS="tests/calib -x").
+SERVICE_TESTS := tests/api tests/jobs tests/distributed tests/store
+
 test: lint test-tools
-	$(BIN)/pytest $(PYTEST_ARGS)
+	@if [ -n "$(PYTEST_ARGS)" ]; then $(BIN)/pytest $(PYTEST_ARGS); exit $$?; fi; \
+	log=$$(mktemp); \
+	$(BIN)/pytest -p no:cacheprovider $(addprefix --ignore=,$(SERVICE_TESTS)) tests \
+	  > $$log 2>&1 & rest=$$!; \
+	$(BIN)/pytest $(SERVICE_TESTS); service=$$?; \
+	wait $$rest; rest_rc=$$?; \
+	echo "== the rest of the suite (run beside the service tests): exit $$rest_rc"; \
+	cat $$log; rm -f $$log; \
+	[ $$service -eq 0 ] && [ $$rest_rc -eq 0 ]
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -47,6 +47,7 @@ FREE_FORM = {
     "JobPublic.error_model_options",
     "JobPublic.verdict_options",
     "ErrorModelOptionsCreate.marker_offsets",  # {marker: [x, y, z]}
+    "ErrorModelOptionsCreate.marker_rotations_deg",  # {marker: [roll, pitch, yaw]}
     "PSOOptions.box",  # {parameter name or "<group>.<unit>": [low, high]}
     "PSOLMOptions.box",
 }
