@@ -47,12 +47,14 @@ test-tools:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
 	fi
 
-# The suite runs as two pytest processes side by side: the service tests (servers, worker pools,
-# PostgreSQL, Redis and Celery) and the rest (the numerical core, the CLI, the report). Each
-# keeps about one core busy, and they share no database, queue or port. The rest's output is
-# printed after the service tests'; the target fails when either fails. With PYTEST_ARGS one
-# pytest runs with those arguments instead (e.g. PYTEST_ARGS="tests/calib -x").
-SERVICE_TESTS := tests/api tests/jobs tests/distributed tests/store
+# The suite runs as two pytest processes side by side: the service tests (API servers, then the
+# Celery fleet on PostgreSQL and Redis, which runs last and so mostly alone) and the rest (the
+# numerical core, the CLI, the report, the local job runner, the store on its own PostgreSQL
+# schemas). Each keeps about one core busy, and they share no database, schema, queue or port.
+# The rest's output is printed after the service tests'; the target fails when either fails.
+# With PYTEST_ARGS one pytest runs with those arguments instead (e.g. PYTEST_ARGS="tests/calib
+# -x").
+SERVICE_TESTS := tests/api tests/distributed
 
 test: lint test-tools
 	@if [ -n "$(PYTEST_ARGS)" ]; then $(BIN)/pytest $(PYTEST_ARGS); exit $$?; fi; \
