@@ -47,25 +47,28 @@ test-tools:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
 	fi
 
-# The suite runs as two pytest processes side by side: the service tests (API servers, then the
-# Celery fleet on PostgreSQL and Redis, which runs last and so mostly alone) and the rest (the
-# numerical core, the CLI, the report, the local job runner, the store on its own PostgreSQL
-# schemas). Each keeps about one core busy, and they share no database, schema, queue or port.
-# The rest's output is printed after the service tests'; the target fails when either fails.
-# With PYTEST_ARGS one pytest runs with those arguments instead (e.g. PYTEST_ARGS="tests/calib
-# -x").
-SERVICE_TESTS := tests/api tests/distributed
+# The suite runs as three pytest processes side by side: the API server tests, the Celery fleet
+# tests (PostgreSQL, Redis, worker processes) and the rest (the numerical core, the CLI, the
+# report, the local job runner, the store on its own PostgreSQL schemas). They share no
+# database, schema, queue or port; the server and fleet tests mostly wait on processes, the
+# rest keeps a core busy. The fleet's and the rest's output follow the API tests'; the target
+# fails when any fails. With PYTEST_ARGS one pytest runs with those arguments instead (e.g.
+# PYTEST_ARGS="tests/calib -x").
+API_TESTS := tests/api
+FLEET_TESTS := tests/distributed
 
 test: lint test-tools
 	@if [ -n "$(PYTEST_ARGS)" ]; then $(BIN)/pytest $(PYTEST_ARGS); exit $$?; fi; \
-	log=$$(mktemp); \
-	$(BIN)/pytest -p no:cacheprovider $(addprefix --ignore=,$(SERVICE_TESTS)) tests \
-	  > $$log 2>&1 & rest=$$!; \
-	$(BIN)/pytest $(SERVICE_TESTS); service=$$?; \
-	wait $$rest; rest_rc=$$?; \
-	echo "== the rest of the suite (run beside the service tests): exit $$rest_rc"; \
-	cat $$log; rm -f $$log; \
-	[ $$service -eq 0 ] && [ $$rest_rc -eq 0 ]
+	rest_log=$$(mktemp); fleet_log=$$(mktemp); \
+	$(BIN)/pytest -p no:cacheprovider --ignore=$(API_TESTS) --ignore=$(FLEET_TESTS) tests \
+	  > $$rest_log 2>&1 & rest=$$!; \
+	$(BIN)/pytest -p no:cacheprovider $(FLEET_TESTS) > $$fleet_log 2>&1 & fleet=$$!; \
+	$(BIN)/pytest $(API_TESTS); api_rc=$$?; \
+	wait $$fleet; fleet_rc=$$?; wait $$rest; rest_rc=$$?; \
+	echo "== the Celery fleet tests (run beside): exit $$fleet_rc"; cat $$fleet_log; \
+	echo "== the rest of the suite (run beside): exit $$rest_rc"; cat $$rest_log; \
+	rm -f $$rest_log $$fleet_log; \
+	[ $$api_rc -eq 0 ] && [ $$fleet_rc -eq 0 ] && [ $$rest_rc -eq 0 ]
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
