@@ -21,8 +21,9 @@ from typing import Any
 import httpx
 import pytest
 
-from kinecal.store import Database, JobRepository
+from kinecal.store import Database
 from tests.support.bodies import ROBOT_ID, simulated_measurement_body
+from tests.support.databases import plan_lane
 from tests.support.server import Server, wait_terminal
 
 HEAVY = {"length_unit": "mm", "angle_unit": "deg", "points": 4180, "criterion": "condition"}
@@ -36,15 +37,6 @@ ENV = {
     # can end the plans in time
     "KINECAL_JOB_KILL_GRACE_S": "600",
 }
-
-
-def _lane(database_url: str) -> tuple[int, int]:
-    db = Database(database_url)
-    try:
-        with db.session() as session:
-            return JobRepository(session).plan_lane()
-    finally:
-        db.dispose()
 
 
 def _until_done(client: httpx.Client, location: str, timeout: float) -> dict[str, Any]:
@@ -84,7 +76,7 @@ def test_the_plan_lane_is_bounded_and_leaves_calibration_alone(tmp_path: Path) -
             assert "KINECAL_PLAN_QUEUE" in problem["detail"]
             assert int(refused.headers["retry-after"]) >= 1
             assert "location" not in refused.headers
-        assert sum(_lane(server.database_url)) == 3  # nothing stored for the refused ones
+        assert sum(plan_lane(server.database_url)) == 3  # nothing stored for the refused ones
 
         # the calibration lane keeps going while the plan lane is full
         r = client.post(
@@ -93,7 +85,7 @@ def test_the_plan_lane_is_bounded_and_leaves_calibration_alone(tmp_path: Path) -
         assert r.status_code == 202, r.text
         job = wait_terminal(client, r.json()["id"], timeout=120)
         assert job["status"] == "succeeded", job
-        queued, running = _lane(server.database_url)
+        queued, running = plan_lane(server.database_url)
         assert queued + running >= 1, "the plans drained before the calibration job ended"
         assert client.get("/v1/health/ready").status_code == 200
         assert client.get(f"/v1/jobs/{job['id']}").status_code == 200
@@ -110,7 +102,7 @@ def test_the_plan_lane_is_bounded_and_leaves_calibration_alone(tmp_path: Path) -
             assert plan["poses"] == []
         assert sorted(server.worker_pids()) == workers
         assert client.get("/v1/health").json()["runner"]["restarts"] == 0
-        assert _lane(server.database_url) == (0, 0)
+        assert plan_lane(server.database_url) == (0, 0)
 
         # the lane has room again
         r = client.post(f"/v1/robots/{ROBOT_ID}/plans", json=SMALL)

@@ -11,19 +11,10 @@ from pathlib import Path
 
 import httpx
 
-from kinecal.store import Database, JobRepository
 from tests.support.cluster import Cluster
+from tests.support.databases import plan_lane
 
 HEAVY = {"length_unit": "mm", "angle_unit": "deg", "points": 4180, "criterion": "condition"}
-
-
-def _lane(database_url: str) -> tuple[int, int]:
-    db = Database(database_url)
-    try:
-        with db.session() as session:
-            return JobRepository(session).plan_lane()
-    finally:
-        db.dispose()
 
 
 def test_plans_take_turns_with_calibration_jobs_on_celery(
@@ -62,7 +53,7 @@ def test_plans_take_turns_with_calibration_jobs_on_celery(
         job = cluster.submit(measurement)
         done = cluster.wait_all([job], timeout=120)[job]
         assert done["status"] == "succeeded", done
-        queued, _ = _lane(cluster.env["KINECAL_DATABASE_URL"])
+        queued, _ = plan_lane(cluster.env["KINECAL_DATABASE_URL"])
         assert queued >= 1, "the job waited for every plan (one queue, first in first out)"
         for answer in (a for a in answers if a.status_code == 202):
             plan = cluster.plan_done(answer.headers["location"], timeout=120)

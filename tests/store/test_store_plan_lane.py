@@ -12,32 +12,16 @@ from pathlib import Path
 
 import pytest
 
-from kinecal.store import Database, JobRepository, JobRow, MeasurementRow
+from kinecal.store import Database, JobRepository, JobRow
 from kinecal.store.models import utcnow
 from kinecal.store.repositories import new_id
-from tests.support.databases import migrated_database
+from tests.support.databases import migrated_database, stored_measurement
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
 def db(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Database]:
     with migrated_database(request.param, tmp_path, "kinecal_lane") as database:
         yield database
-
-
-def _measurement(db: Database) -> str:
-    row = MeasurementRow(
-        id=new_id("ms"),
-        robot_id="ur5",
-        sha256="0" * 64,
-        frame="base",
-        n_poses=1,
-        n_markers=1,
-        data={"q": [[0.0] * 6]},
-        warnings=[],
-    )
-    with db.session() as s:
-        s.add(row)
-    return row.id
 
 
 def _add(db: Database, kind: str, n: int, measurement: str | None = None) -> list[str]:
@@ -69,7 +53,7 @@ def _claim(db: Database, worker: str, slots: int, plans_first: bool = True) -> t
 
 
 def test_plans_first_within_their_slots_then_calibration(db: Database) -> None:
-    ms = _measurement(db)
+    ms = stored_measurement(db)
     plans = _add(db, "plan", 3)
     jobs = _add(db, "calibration", 2, ms)
     with db.session() as s:

@@ -23,14 +23,13 @@ from kinecal.store import (
     Database,
     JobRepository,
     JobRow,
-    MeasurementRow,
     RobotRepository,
     RobotRow,
 )
 from kinecal.store.db import current_revision, head_revision
 from kinecal.store.models import Base
 from kinecal.store.repositories import content_sha256, new_id
-from tests.support.databases import migrated_database
+from tests.support.databases import migrated_database, stored_measurement
 
 
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
@@ -43,19 +42,7 @@ def db(
 
 @pytest.fixture(scope="module")
 def measurement(db: Database) -> str:
-    row = MeasurementRow(
-        id=new_id("ms"),
-        robot_id="ur5",
-        sha256="0" * 64,
-        frame="base",
-        n_poses=1,
-        n_markers=1,
-        data={"q": [[0.0] * 6]},
-        warnings=[],
-    )
-    with db.session() as s:
-        s.add(row)
-    return row.id
+    return stored_measurement(db)
 
 
 def add_jobs(db: Database, measurement: str, n: int, **fields: object) -> list[str]:

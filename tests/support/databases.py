@@ -57,3 +57,36 @@ def migrated_database(
             yield database
         finally:
             database.dispose()
+
+
+def plan_lane(database_url: str) -> tuple[int, int]:
+    """``(queued, running)`` plans of the plan lane of the database at ``database_url`` (a
+    service's, read from outside it)."""
+    from kinecal.store import JobRepository
+
+    db = Database(database_url)
+    try:
+        with db.session() as session:
+            return JobRepository(session).plan_lane()
+    finally:
+        db.dispose()
+
+
+def stored_measurement(db: Database, robot_id: str = "ur5") -> str:
+    """A placeholder measurement set row (one pose) for jobs that never read it; its id."""
+    from kinecal.store import MeasurementRow
+    from kinecal.store.repositories import new_id
+
+    row = MeasurementRow(
+        id=new_id("ms"),
+        robot_id=robot_id,
+        sha256="0" * 64,
+        frame="base",
+        n_poses=1,
+        n_markers=1,
+        data={"q": [[0.0] * 6]},
+        warnings=[],
+    )
+    with db.session() as s:
+        s.add(row)
+    return row.id
