@@ -184,13 +184,18 @@ class CalibrationProblem(Parametrised, CachedJacobian):
         out = np.full((ms.n_poses, ms.n_markers, 3), np.nan)
         if self._orient is None:
             return out
-        rows = self._orient if ms is self.measurements else self._orient.at(ms)
+        # the training and validation sets' rows and evaluators are built once, with the problem
+        rows: OrientationRows | None
+        if ms is self.measurements:
+            rows, ev = self._orient, self._ev
+        elif ms is self.validation and self._ev_val is not None:
+            rows, ev = self._orient_val, self._ev_val
+        else:
+            rows, ev = self._orient.at(ms), self._ev.at(ms.q)
         if rows is None:
             return out
         if q is not None:
-            ev = self._ev.at(np.asarray(q, dtype=float))
-        else:
-            ev = self._ev if ms is self.measurements else self._ev.at(ms.q)
+            ev = ev.at(np.asarray(q, dtype=float))
         _, D = ev.split(ev.predict_h(xa[None]))
         out[:, list(rows.markers)] = rows.errors(D[0])
         return out
