@@ -205,16 +205,18 @@ class MeasurementSet:
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if idx.size and (idx.min() < -self.n_poses or idx.max() >= self.n_poses):
             raise InvalidInput(f"pose index out of range 0..{self.n_poses - 1}", loc=["indices"])
-        return MeasurementSet.create(
-            self.joint_names,
-            self.q[idx],
-            self.points[idx],
-            frame=self.frame,
-            markers=self.markers,
-            sigma=None if self.sigma is None else self.sigma[idx],
+
+        def rows(a: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+            return None if a is None else a[idx]
+
+        return self.replaced(
+            q=self.q[idx],
+            points=self.points[idx],
+            sigma=rows(self.sigma),
             pose_ids=[self.pose_ids[int(i)] for i in idx],
-            orientations=None if self.orientations is None else self.orientations[idx],
-            sigma_rotation=None if self.sigma_rotation is None else self.sigma_rotation[idx],
+            orientations=rows(self.orientations),
+            sigma_rotation=rows(self.sigma_rotation),
+            warnings=(),  # the subset's own (lost readings) are found again
         )
 
     def replaced(self, **changes: Any) -> MeasurementSet:
@@ -245,18 +247,7 @@ class MeasurementSet:
                 loc=["joint_names"],
             )
         perm = [self.joint_names.index(n) for n in names]
-        return MeasurementSet.create(
-            names,
-            self.q[:, perm],
-            self.points,
-            frame=self.frame,
-            markers=self.markers,
-            sigma=self.sigma,
-            pose_ids=self.pose_ids,
-            warnings=self.warnings,
-            orientations=self.orientations,
-            sigma_rotation=self.sigma_rotation,
-        )
+        return self.replaced(joint_names=names, q=self.q[:, perm])
 
     # ------------------------------------------------------------------ hashing, dicts
     def sha256(self) -> str:
