@@ -31,7 +31,7 @@ from ..errors import InvalidInput, NotIdentifiable
 from ..robot.model import RobotModel
 from .box import box_half_widths
 from .calibration_problem import CalibrationProblem, conform_measurements, read_only
-from .error_model import ErrorModel, ErrorModelOptions, build_error_model
+from .error_model import ErrorModel, ErrorModelOptions, build_error_model, is_fixed
 from .guess import initial_guesses, marker_array, marker_rotation_guess, marker_rotations_given
 from .identifiability import Identifiability, analyze
 from .orientation_rows import OrientationRows, orientation_rows, rows_jacobian
@@ -194,30 +194,48 @@ def _error_model(
     at the given value or else at the closed-form guess."""
     T0, p0, given = start
     oriented = tuple(int(j) for j in np.flatnonzero(ms.oriented.any(axis=0)))
-    R_given = marker_rotations_given(given, ms.markers, oriented)
+    R0 = _marker_rotation_starts(model, opts, ms, T0, oriented, given, warnings)
+    return build_error_model(
+        model, opts, markers=ms.markers, marker_p0=p0, T_tracker_base0=T0,
+        registration=registration, oriented=oriented, marker_R0=R0,
+    )  # fmt: skip
 
-    def build(R0: Array | None) -> ErrorModel:
-        return build_error_model(
-            model, opts, markers=ms.markers, marker_p0=p0, T_tracker_base0=T0,
-            registration=registration, oriented=oriented, marker_R0=R0,
-        )  # fmt: skip
 
+def _marker_rotation_starts(
+    model: RobotModel,
+    opts: ErrorModelOptions,
+    ms: MeasurementSet,
+    T0: Array,
+    oriented: tuple[int, ...],
+    given: Mapping[str, ArrayLike] | None,
+    warnings: list[str],
+) -> Array | None:
+    """(o, 3, 3) rotations R0 of the oriented markers: the given one, else identity for a held
+    rotation (``markers`` false or its three parameters fixed), else the closed-form guess."""
     if not oriented:
-        return build(None)
-    em = build(marker_rotation_guess(model, ms, T0, oriented))
-    ri = em.chain.marker_rot_index
-    held = [not opts.markers or bool(np.all(em.fixed[ri[jo]])) for jo in range(len(oriented))]
-    R0 = np.array(em.chain.marker_R0)
-    for jo, jm in enumerate(oriented):
-        if ms.markers[jm] in R_given:
-            R0[jo] = R_given[ms.markers[jm]]
-        elif held[jo]:
+        return None
+    R_given = marker_rotations_given(given, ms.markers, oriented)
+    names = [ms.markers[jm] for jm in oriented]
+    held = [
+        not opts.markers or all(is_fixed(f"{n}.r{c}", "marker", opts.fixed) for c in "xyz")
+        for n in names
+    ]
+    guessed = any(not h and n not in R_given for n, h in zip(names, held, strict=True))
+    R0 = (
+        marker_rotation_guess(model, ms, T0, oriented)
+        if guessed
+        else np.tile(np.eye(3), (len(names), 1, 1))
+    )
+    for jo, (name, h) in enumerate(zip(names, held, strict=True)):
+        if name in R_given:
+            R0[jo] = R_given[name]
+        elif h:
             R0[jo] = np.eye(3)
             warnings.append(
-                f"marker {ms.markers[jm]!r}: rotation held at the tool frame's orientation "
+                f"marker {name!r}: rotation held at the tool frame's orientation "
                 "(no marker rotation given)"
             )
-    return build(R0) if not np.array_equal(R0, em.chain.marker_R0) else em
+    return R0
 
 
 def _validation_set(

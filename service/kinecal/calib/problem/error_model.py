@@ -90,7 +90,9 @@ class ParameterSpec:
     note: str = ""
 
 
-def _matches(name: str, group: str, patterns: Sequence[str]) -> bool:
+def is_fixed(name: str, group: str, patterns: Sequence[str]) -> bool:
+    """Whether ``ErrorModelOptions.fixed`` ``patterns`` hold the parameter ``name`` of
+    ``group`` (a group name or a glob of its name)."""
     return any(p == group or fnmatch.fnmatchcase(name, p) for p in patterns)
 
 
@@ -369,7 +371,7 @@ def _joint_blocks(model: RobotModel, params: _ParameterList, slots: list[list[Bl
 def _fixed_mask(params: Sequence[ParameterSpec], options: ErrorModelOptions) -> NDArray[np.bool_]:
     """(P,) read-only: the parameters ``options.fixed`` holds (by name pattern or group); a
     pattern that matches nothing is an :class:`InvalidInput`."""
-    fixed = np.array([_matches(p.name, p.group, options.fixed) for p in params], dtype=bool)
+    fixed = np.array([is_fixed(p.name, p.group, options.fixed) for p in params], dtype=bool)
     unknown = [
         f
         for f in options.fixed
