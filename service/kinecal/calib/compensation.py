@@ -25,11 +25,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Protocol, TypeVar
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .arrays import read_only
 from .errors import InvalidInput
 from .pose_chain import PoseChain, rotation_log
 from .robot.ik import joint_limits
@@ -45,15 +46,6 @@ MAX_TARGETS = 200_000
 #: A configuration whose weighted Jacobian has singular values below this ratio (smallest /
 #: largest) is reported ``"singular"`` when its target is missed.
 SINGULAR_RATIO = 0.02
-
-
-_T = TypeVar("_T", bound=np.generic)
-
-
-def _readonly(a: NDArray[_T]) -> NDArray[_T]:
-    a = np.ascontiguousarray(a)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True)
@@ -166,9 +158,9 @@ def targets_from_joints(
     Q = _joint_array(nominal, q_nominal, "q")
     p, R, _ = PoseChain(nominal, p_tool).evaluate(Q)
     return Targets(
-        positions=_readonly(p),
-        rotations=_readonly(R) if orientation else None,
-        seeds=_readonly(Q),
+        positions=read_only(p),
+        rotations=read_only(R) if orientation else None,
+        seeds=read_only(Q),
         ids=_ids(ids, Q.shape[0]),
     )
 
@@ -231,9 +223,9 @@ def targets_from_points(
         ik = solve_positions(nominal, P, p_tool=tool, seed=seed)
         Q = np.array(ik.q, dtype=float)
     return Targets(
-        positions=_readonly(P),
-        rotations=None if Rt is None else _readonly(Rt),
-        seeds=_readonly(Q),
+        positions=read_only(P),
+        rotations=None if Rt is None else read_only(Rt),
+        seeds=read_only(Q),
         ids=_ids(ids, P.shape[0]),
     )
 
@@ -295,7 +287,7 @@ def compensate(
     total = 0
     corr = residual.predict(Q)
     for _ in range(RESIDUAL_PASSES):
-        shifted = replace(targets, positions=_readonly(P - corr), seeds=_readonly(Q))
+        shifted = replace(targets, positions=read_only(P - corr), seeds=read_only(Q))
         comp = _compensate(calibrated, shifted, p_tool=p_tool, options=o, deflection=deflection)
         total += comp.iterations
         Q = np.asarray(comp.q)
@@ -315,14 +307,14 @@ def compensate(
     p0 = evaluate(Q0)[0] + residual.predict(Q0)
     return replace(
         comp,
-        q_nominal=_readonly(Q0),
-        positions=_readonly(p_real),
-        residual_m=_readonly(res),
-        reached=_readonly(reached),
+        q_nominal=read_only(Q0),
+        positions=read_only(p_real),
+        residual_m=read_only(res),
+        reached=read_only(reached),
         reasons=reasons,
-        nominal_error_m=_readonly(np.linalg.norm(P - p0, axis=1)),
+        nominal_error_m=read_only(np.linalg.norm(P - p0, axis=1)),
         iterations=total,
-        residual_correction_m=_readonly(corr),
+        residual_correction_m=read_only(corr),
     )
 
 
@@ -413,14 +405,14 @@ def _compensate(
     return Compensation(
         ids=targets.ids,
         joint_names=tuple(calibrated.joint_names),
-        q=_readonly(Q),
-        q_nominal=_readonly(Q0),
-        positions=_readonly(p),
-        residual_m=_readonly(residual),
-        orientation_residual_rad=None if rot_res is None else _readonly(rot_res),
-        reached=_readonly(reached),
+        q=read_only(Q),
+        q_nominal=read_only(Q0),
+        positions=read_only(p),
+        residual_m=read_only(residual),
+        orientation_residual_rad=None if rot_res is None else read_only(rot_res),
+        reached=read_only(reached),
         reasons=reasons,
-        nominal_error_m=_readonly(nominal_error),
+        nominal_error_m=read_only(nominal_error),
         iterations=iterations,
         options=o,
     )

@@ -13,18 +13,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import read_only
 from ..errors import InvalidInput
 from .orientation import check_rotations, matrix_quaternion, normalised_quaternions
 
 DEFAULT_MARKER = "marker"
 NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
-
-
-def readonly(a: NDArray[Any]) -> NDArray[Any]:
-    """A C-contiguous, read-only view (or copy) of ``a``."""
-    a = np.ascontiguousarray(a)
-    a.flags.writeable = False
-    return a
 
 
 def duplicates(names: Sequence[str]) -> list[str]:
@@ -224,7 +218,7 @@ def orientation_arrays(
         )
     assert sigma_rotation is not None
     sr = sigma_array(sigma_rotation, m, mk, "sigma_rotation")
-    return readonly(rot), readonly(sr)
+    return read_only(rot), read_only(sr)
 
 
 def orientation_shape(orientations: ArrayLike, m: int, k: int) -> NDArray[np.float64]:

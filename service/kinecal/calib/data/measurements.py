@@ -36,6 +36,7 @@ from typing import Any, Literal, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import read_only
 from ..errors import InvalidInput
 from ..units import angle_scale, length_scale
 from .measurement_checks import (
@@ -47,7 +48,6 @@ from .measurement_checks import (
     point_array,
     pose_ids_checked,
     quaternion_lists,
-    readonly,
     seen_points,
     seen_warnings,
     sigma_array,
@@ -136,13 +136,13 @@ class MeasurementSet:
         mk = marker_names(markers, pa.shape[1])
         seen = seen_points(pa, mk)
         ids = pose_ids_checked(pose_ids, m)
-        sg = None if sigma is None else readonly(sigma_array(sigma, m, mk))
+        sg = None if sigma is None else read_only(sigma_array(sigma, m, mk))
         rot, sr = orientation_arrays(orientations, sigma_rotation, seen, mk, sg is not None)
         return cls(
             joint_names=names,
-            q=readonly(qa),
+            q=read_only(qa),
             markers=mk,
-            points=readonly(pa),
+            points=read_only(pa),
             sigma=sg,
             frame=cast(Frame, frame),
             pose_ids=ids,

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import read_only as read_only  # re-exported: build, masked
 from ..data.measurements import MeasurementSet
 from ..errors import InvalidInput
 from ..robot.model import RobotModel
@@ -23,13 +23,6 @@ from .residuals import ChainEvaluator
 from .views import CachedJacobian, Parametrised
 
 Array = NDArray[np.float64]
-
-
-def read_only(a: NDArray[Any]) -> NDArray[Any]:
-    """A C-contiguous, read-only view (or copy) of ``a``."""
-    a = np.ascontiguousarray(a)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True, eq=False)

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, ClassVar, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..arrays import read_only
 from ..errors import InvalidInput
 from ..option import check, option
 
@@ -45,12 +46,6 @@ FloatArray = NDArray[np.float64]
 REASONS = ("", "no-convergence", "singular", "fk-check")
 #: Largest number of IK seeds per target (each is a row of every batched iteration).
 MAX_RESTARTS = 1_000
-
-
-def _readonly(a: NDArray) -> NDArray:
-    a = np.ascontiguousarray(a)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True)
@@ -153,17 +148,17 @@ class IKResult:
     def take(self, rows: slice | NDArray[np.int64]) -> IKResult:
         """The answers of a subset of the targets."""
         return IKResult(
-            q=_readonly(self.q[rows]),
-            positions=_readonly(self.positions[rows]),
-            errors=_readonly(self.errors[rows]),
-            reachable=_readonly(self.reachable[rows]),
-            manipulability=_readonly(self.manipulability[rows]),
+            q=read_only(self.q[rows]),
+            positions=read_only(self.positions[rows]),
+            errors=read_only(self.errors[rows]),
+            reachable=read_only(self.reachable[rows]),
+            manipulability=read_only(self.manipulability[rows]),
             reasons=tuple(np.asarray(self.reasons, dtype=object)[rows].tolist()),
             min_manipulability=self.min_manipulability,
             iterations=self.iterations,
             tolerance=self.tolerance,
-            solutions=None if self.solutions is None else _readonly(self.solutions[rows]),
-            solved=None if self.solved is None else _readonly(self.solved[rows]),
+            solutions=None if self.solutions is None else read_only(self.solutions[rows]),
+            solved=None if self.solved is None else read_only(self.solved[rows]),
         )
 
 
@@ -381,11 +376,11 @@ def _staged_restarts(
 def _no_targets(n: int, w_min: float, options: IKOptions) -> IKResult:
     """The IK result of no targets (empty arrays of the right shapes)."""
     return IKResult(
-        q=_readonly(np.zeros((0, n))),
-        positions=_readonly(np.zeros((0, 3))),
-        errors=_readonly(np.zeros(0)),
-        reachable=_readonly(np.zeros(0, dtype=bool)),
-        manipulability=_readonly(np.zeros(0)),
+        q=read_only(np.zeros((0, n))),
+        positions=read_only(np.zeros((0, 3))),
+        errors=read_only(np.zeros(0)),
+        reachable=read_only(np.zeros(0, dtype=bool)),
+        manipulability=read_only(np.zeros(0)),
         reasons=(),
         min_manipulability=w_min,
         iterations=0,
@@ -475,15 +470,15 @@ def solve_positions(
     reachable = good0[rows, best] & (e_check <= options.check_tolerance)
     reasons = _reasons(reachable, good0[rows, best], met)
     return IKResult(
-        q=_readonly(q_best),
-        positions=_readonly(p_check),
-        errors=_readonly(e_check),
-        reachable=_readonly(reachable),
-        manipulability=_readonly(w[rows, best]),
+        q=read_only(q_best),
+        positions=read_only(p_check),
+        errors=read_only(e_check),
+        reachable=read_only(reachable),
+        manipulability=read_only(w[rows, best]),
         reasons=tuple(reasons),
         min_manipulability=w_min,
         iterations=iterations,
         tolerance=options.tolerance,
-        solutions=_readonly(Q),
-        solved=_readonly(good & reachable[:, None]),
+        solutions=read_only(Q),
+        solved=read_only(good & reachable[:, None]),
     )
